@@ -3,7 +3,10 @@
 * :func:`evaluate_tile`: an image + ground-truth centrelines -> pixel scores (IoU, F1, precision,
   recall) on the whole tile and on a held-out column range, and APLS of the extracted graph
   against the ground-truth graph (both in the local UTM zone);
-* :func:`evaluate_scenes`: the same pixel scores over synthetic scenes.
+* :func:`evaluate_scenes`: the same pixel scores over synthetic scenes;
+* :func:`evaluate_ortho`: a georeferenced ortho with a truth mask and truth centrelines (e.g.
+  the demo UAV ortho) through the workflow's own path (:func:`geofire.roads.pipeline.segment_ortho`
+  -> :func:`geofire.roads.skeleton.mask_to_graph`) -> pixel scores, recall per surface, APLS.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["evaluate_tile", "evaluate_scenes", "truth_graph"]
+__all__ = ["evaluate_tile", "evaluate_scenes", "evaluate_ortho", "truth_graph"]
 
 log = logging.getLogger(__name__)
 
@@ -94,3 +97,56 @@ def evaluate_scenes(predictor: Any, *, n: int = 12, size: int = 384, seed: int =
         tp_pred.append((p >= threshold).ravel())
         tp_true.append((it.mask > 0).ravel())
     return mask_scores(np.concatenate(tp_pred), np.concatenate(tp_true))
+
+
+def evaluate_ortho(ortho: str | os.PathLike[str], truth_mask: str | os.PathLike[str],
+                   truth_lines: str | os.PathLike[str], *, model: str = "bundled", tta: bool = False,
+                   graph_params: Any = None, threads: int | None = 2) -> dict[str, Any]:
+    """Segment ``ortho`` as the workflow does and score the mask against ``truth_mask`` (nonzero
+    = road, on the ortho's grid) and the graph against ``truth_lines``. Lines with ``surface``
+    and ``width_m`` attributes also give the recall of paved and unpaved carriageway pixels."""
+    import tempfile
+    import time
+    from pathlib import Path
+
+    import geopandas as gpd
+    import rasterio
+    from rasterio.features import rasterize
+
+    from geofire.grid import GeoGrid
+    from geofire.roads.apls import apls
+    from geofire.roads.metrics import mask_scores
+    from geofire.roads.pipeline import segment_ortho
+    from geofire.roads.skeleton import mask_to_graph
+
+    res: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.time()
+        out = segment_ortho(ortho, Path(tmp) / "p.tif", Path(tmp) / "m.tif", model=model, tta=tta, device="cpu",
+                            threads=threads)
+        res["seconds"] = time.time() - t
+        with rasterio.open(out["road_mask"]) as ds:
+            pm = ds.read(1) == 1
+            grid = GeoGrid.from_dataset(ds)
+    with rasterio.open(truth_mask) as ds:
+        tm = ds.read(1) > 0
+    if tm.shape != pm.shape:
+        from geofire.errors import InputDataError
+
+        raise InputDataError(f"{truth_mask}: shape {tm.shape} is not the ortho's {pm.shape}")
+    res["pixels"] = mask_scores(pm, tm)
+    lines = gpd.read_file(truth_lines).to_crs(grid.crs)
+    if {"surface", "width_m"} <= set(lines.columns):
+        paved = lines["surface"].isin(["asphalt", "concrete", "paved"])
+        for kind, sel in (("paved", paved), ("unpaved", ~paved)):
+            sub = lines[sel]
+            if sub.empty:
+                continue
+            m = rasterize([(g.buffer(w / 2, cap_style="flat"), 1) for g, w in zip(sub.geometry, sub["width_m"], strict=True)],
+                          out_shape=grid.shape, transform=grid.transform) > 0
+            res[f"recall_{kind}"] = float(pm[m].mean()) if m.any() else float("nan")
+    G = mask_to_graph(pm.astype(np.uint8), grid, graph_params)
+    res["apls"] = apls(truth_graph(truth_lines, grid.crs), G).as_dict()
+    res["graph"] = {"nodes": G.number_of_nodes(), "edges": G.number_of_edges(),
+                    "length_km": sum(float(d.get("length", 0.0)) for *_, d in G.edges(data=True)) / 2000.0}
+    return res

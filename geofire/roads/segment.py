@@ -20,16 +20,28 @@ from typing import Any
 
 from geofire.errors import ConfigError, InputDataError
 
-__all__ = ["BUNDLED_WEIGHTS", "bundled_weights_path", "read_checkpoint", "load_model", "load_predictor"]
+__all__ = ["BUNDLED_WEIGHTS", "BUNDLED_MODELS", "bundled_weights_path", "is_bundled", "read_checkpoint", "load_model",
+           "load_predictor"]
 
 log = logging.getLogger(__name__)
 
-#: File name of the bundled model inside ``geofire/roads/weights/``.
+#: File name of the general bundled model (RGB) inside ``geofire/roads/weights/``.
 BUNDLED_WEIGHTS = "dlinknet18_lite_rgb.pt"
 
+#: Model names a workflow may give instead of a path -> file in ``geofire/roads/weights/``:
+#: ``bundled`` (RGB; synthetic scenes + SpaceNet Vegas + generator UAV windows) and
+#: ``bundled-uav`` (R, G, B, NIR UAV orthos at ~0.5 m; generator UAV windows only).
+BUNDLED_MODELS = {"bundled": BUNDLED_WEIGHTS, "bundled-uav": "dlinknet18_lite_rgbn_uav.pt"}
 
-def bundled_weights_path() -> Path:
-    p = Path(str(resources.files("geofire.roads") / "weights" / BUNDLED_WEIGHTS))
+
+def is_bundled(spec: str | os.PathLike[str]) -> bool:
+    return str(spec) in BUNDLED_MODELS
+
+
+def bundled_weights_path(name: str = "bundled") -> Path:
+    if name not in BUNDLED_MODELS:
+        raise ConfigError(f"unknown bundled road model {name!r}; choose one of {sorted(BUNDLED_MODELS)}")
+    p = Path(str(resources.files("geofire.roads") / "weights" / BUNDLED_MODELS[name]))
     if not p.exists():
         raise InputDataError(
             f"the bundled road model {p} is missing from this installation; reinstall geofire or "
@@ -68,7 +80,8 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
 
 def load_model(spec: str | os.PathLike[str] = "bundled", *, in_channels: int | None = None,
                device: str = "cpu") -> Any:
-    """A ready (eval-mode) torch model from ``"bundled"`` or a checkpoint path.
+    """A ready (eval-mode) torch model from a bundled model name (:data:`BUNDLED_MODELS`) or a
+    checkpoint path.
 
     ``in_channels``: use a different number of input bands than the checkpoint was trained
     with (e.g. 4 for RGB+NIR from an RGB checkpoint: the first conv is expanded with
@@ -76,7 +89,7 @@ def load_model(spec: str | os.PathLike[str] = "bundled", *, in_channels: int | N
     """
     from geofire.roads.model import DLinkNet, LinkNet, load_state_dict_compat
 
-    path = bundled_weights_path() if str(spec) == "bundled" else Path(spec)
+    path = bundled_weights_path(str(spec)) if is_bundled(spec) else Path(spec)
     ck = read_checkpoint(path)
     arch = ck["arch"]
     cls = DLinkNet if arch.startswith("dlinknet") else LinkNet if arch.startswith("linknet") else None

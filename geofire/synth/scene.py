@@ -75,9 +75,12 @@ def scene_grid(res: float) -> GeoGrid:
                                snap=False)
 
 
-def uav_grid(res: float = 0.5) -> GeoGrid:
-    x0, y0 = SCENE_X0 + UAV_U0, SCENE_Y0 + UAV_V0
-    return GeoGrid.from_bounds((x0, y0, x0 + UAV_SIZE, y0 + UAV_SIZE), res, CRS_UTM, snap=False)
+def uav_grid(res: float = 0.5, footprint: tuple[float, float, float] | None = None) -> GeoGrid:
+    """Grid of a UAV ortho over ``footprint`` = (u0, v0, size) in local metres (default: the
+    demo's 1 km footprint)."""
+    u0, v0, size = footprint or (UAV_U0, UAV_V0, UAV_SIZE)
+    x0, y0 = SCENE_X0 + u0, SCENE_Y0 + v0
+    return GeoGrid.from_bounds((x0, y0, x0 + size, y0 + size), res, CRS_UTM, snap=False)
 
 
 # ---- places ---------------------------------------------------------------------------------

@@ -156,8 +156,12 @@ def _world_fields(world: S.World, grid: Any, rows: int = 250) -> tuple[np.ndarra
     return cov, burned, fire
 
 
-def render(world: S.World, sun_az: float, sun_el: float) -> UAVResult:
-    grid = S.uav_grid(RES)
+def render(world: S.World, sun_az: float, sun_el: float,
+           footprint: tuple[float, float, float] | None = None) -> UAVResult:
+    """Render the ortho over ``footprint`` = (u0, v0, size) in local metres (default: the
+    demo's UAV footprint)."""
+    fp = footprint or (S.UAV_U0, S.UAV_V0, S.UAV_SIZE)
+    grid = S.uav_grid(RES, fp)
     H, W = grid.shape
     rng = np.random.default_rng(np.random.SeedSequence([world.seed, 0x0A5]))
     cov, burned, fire = _world_fields(world, grid)
@@ -237,7 +241,7 @@ def render(world: S.World, sun_az: float, sun_el: float) -> UAVResult:
     _paint(img, over_t | over_p, _RGBN["crown"], lit)
 
     # -- buildings
-    footprint = box(S.UAV_U0, S.UAV_V0, S.UAV_U0 + S.UAV_SIZE, S.UAV_V0 + S.UAV_SIZE)
+    footprint = box(fp[0], fp[1], fp[0] + fp[2], fp[1] + fp[2])
     blds = _buildings(world, rng, union_all([paved_u, track_u]), footprint)
     shadow_geoms, roof_geoms = [], []
     sx, sy = -math.sin(math.radians(sun_az)), -math.cos(math.radians(sun_az))

@@ -78,7 +78,8 @@ class Config(Section):
         None, description="Names of the ortho's bands in file order, e.g. [red, green, blue, nir] "
         "(default: from the band descriptions, else bands 1-3 = RGB and band 4 = NIR unless it is alpha)")
     model: str = Field(
-        "bundled", description="'bundled' (the CPU-lite D-LinkNet shipped with geofire), 'classical' (no "
+        "bundled", description="'bundled' (the CPU-lite RGB D-LinkNet shipped with geofire), 'bundled-uav' (the "
+        "CPU-lite D-LinkNet for R, G, B, NIR UAV orthos at ~0.5 m, trained on synthetic UAV orthos only), 'classical' (no "
         "weights: low NDVI + brightness + elongation), or a checkpoint path (geofire .pt or the official "
         "DeepGlobe log01_dink34.th), relative to this file")
     stretch: Literal["auto", "none"] = Field(
@@ -102,14 +103,17 @@ class Config(Section):
     @field_validator("model")
     @classmethod
     def _model(cls, v: str, info: ValidationInfo) -> str:
-        if v in ("bundled", "classical"):
+        from geofire.roads.segment import is_bundled
+
+        if v == "classical" or is_bundled(v):
             return v
         base = (info.context or {}).get("base_dir")
         p = Path(v).expanduser()
         if not p.is_absolute() and base is not None:
             p = (Path(base) / p).resolve()
         if (info.context or {}).get("check_files", True) and not p.exists():
-            raise ValueError(f"model checkpoint not found: {p} (use 'bundled', 'classical' or a checkpoint path)")
+            raise ValueError(f"model checkpoint not found: {p} (use 'bundled', 'bundled-uav', 'classical' or a "
+                             "checkpoint path)")
         return str(p)
 
     @field_validator("tile")
@@ -223,13 +227,13 @@ def _files(wf: Workflow) -> list[Path]:
     files = [p for p in (c.ortho,) if p is not None]
     if c.vectors is not None:
         files.append(c.vectors.path)
-    if c.ortho is not None and c.model == "bundled":
-        from geofire.roads.segment import BUNDLED_WEIGHTS
+    from geofire.roads.segment import BUNDLED_MODELS, is_bundled
 
-        w = Path(__file__).resolve().parents[2] / "roads" / "weights" / BUNDLED_WEIGHTS
+    if c.ortho is not None and is_bundled(c.model):
+        w = Path(__file__).resolve().parents[2] / "roads" / "weights" / BUNDLED_MODELS[c.model]
         if w.exists():  # new weights -> new cache key
             files.append(w)
-    elif c.model not in ("bundled", "classical"):
+    elif c.model != "classical" and not is_bundled(c.model):
         files.append(Path(c.model))
     return files
 
