@@ -387,17 +387,15 @@ def _fuel(ctx: StepContext, cfg: Config, grid: GeoGrid) -> tuple[np.ndarray, str
 
 
 def _ndvi_from_stack(path: Path, grid: GeoGrid) -> np.ndarray | None:
-    import numpy as np
+    """NDVI from the satellite step's band stack (the roads stage's helper: NaN where
+    NIR + Red <= 0), or None when the stack has no B04/B08."""
+    from geofire.errors import MissingBandsError
+    from geofire.roads.condition import ndvi_from_s2_stack
 
-    from geofire.grid import open_raster, read_to_grid
-
-    with open_raster(path) as ds:
-        names = list(ds.descriptions)
-    if "B04" not in names or "B08" not in names:
+    try:
+        return ndvi_from_s2_stack(path, grid)
+    except MissingBandsError:
         return None
-    red, nir = read_to_grid(path, grid, bands=[names.index("B04") + 1, names.index("B08") + 1])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return (nir - red) / (nir + red)
 
 
 def _wind(ctx: StepContext, cfg: Config) -> tuple[Any, str]:
