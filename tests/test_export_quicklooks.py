@@ -116,3 +116,26 @@ def test_static_routes_known_answer():
     assert out["eta_label"].iloc[0] == "no fire: 1.3 min"
     assert list(out.geometry.iloc[0].coords) == [(-10, 0), a, b, c, (110, 100)]
     assert static_routes(route, None) is None
+
+
+def test_display_reads_are_decimated_and_keep_single_fire_pixels(tmp_path, monkeypatch):
+    """Quicklooks read rasters at most DISPLAY_MAX_PX on a side; a lone fire pixel survives the
+    block maximum, and band means survive the averaging."""
+    import rasterio
+    from rasterio.transform import from_origin
+
+    from geofire.export import quicklooks as Q
+
+    monkeypatch.setattr(Q, "DISPLAY_MAX_PX", 100)
+    a = np.zeros((1, 450, 300), dtype="uint8")
+    a[0, 401, 7] = 1                        # one fire pixel -> block (80, 1) at factor 5
+    a[0, 0:5, 0:5] = 255
+    p = tmp_path / "fire.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=300, height=450, count=1, dtype="uint8", nodata=255,
+                       crs="EPSG:32650", transform=from_origin(0, 4500, 10, 10)) as ds:
+        ds.write(a)
+    with rasterio.open(p) as ds:
+        m = Q._read_display_mask(ds)
+        v = Q._read_display(ds, [1])
+    assert m.shape == (90, 60) and m.sum() == 1 and m[80, 1]
+    assert v.shape == (1, 90, 60) and np.isnan(v[0, 0, 0]) and np.nanmax(v) < 1

@@ -86,6 +86,39 @@ def matplotlib_rgba(color: str, alpha: float) -> tuple[float, float, float, floa
     return (r, g, b, alpha)
 
 
+#: Rasters drawn in a figure are read decimated to at most this many pixels on their longer
+#: side: a figure is 1000-2000 px wide, and a full 10980^2 Sentinel-2 tile read at full
+#: resolution would take GBs.
+DISPLAY_MAX_PX = 2048
+
+
+def _display_factor(ds: Any) -> int:
+    return max(1, math.ceil(max(ds.width, ds.height) / DISPLAY_MAX_PX))
+
+
+def _read_display(ds: Any, indexes: list[int], *, resampling: str = "average") -> np.ndarray:
+    """Bands ``indexes`` of an open raster as float32 (NaN = nodata), decimated for display."""
+    from rasterio.enums import Resampling
+
+    f = _display_factor(ds)
+    shape = (len(indexes), math.ceil(ds.height / f), math.ceil(ds.width / f))
+    a = ds.read(indexes, out_shape=shape, resampling=Resampling[resampling], masked=True)
+    return a.astype("float32").filled(np.nan)
+
+
+def _read_display_mask(ds: Any, value: int = 1) -> np.ndarray:
+    """Pixels of band 1 equal to ``value``, decimated for display with a block maximum (any
+    such pixel in a block marks it, so a single fire pixel stays visible)."""
+    f = _display_factor(ds)
+    m = ds.read(1) == value
+    if f == 1:
+        return m
+    H, W = math.ceil(ds.height / f) * f, math.ceil(ds.width / f) * f
+    pad = np.zeros((H, W), dtype=bool)
+    pad[:ds.height, :ds.width] = m
+    return np.asarray(pad.reshape(H // f, f, W // f, f).any(axis=(1, 3)))
+
+
 def _stretch(a: np.ndarray, hi: float = 0.3, gamma: float = 1.0 / 1.4) -> np.ndarray:
     return np.clip(np.nan_to_num(a / hi, nan=0.0), 0.0, 1.0) ** gamma
 
@@ -205,13 +238,18 @@ def s2_views(path: Path, s2_stack: Path, *, crs: Any, synthetic: bool, source: s
         if not all(n in names for n in need):
             log.info("s2_views skipped: %s lacks %s", s2_stack, sorted(set(need) - set(names)))
             return None
-        band = {n: ds.read(names.index(n) + 1).astype("float32") for n in [*need, "B08", "B8A"] if n in names}
+        keep = [n for n in [*need, "B08", "B8A"] if n in names]
+        band = dict(zip(keep, _read_display(ds, [names.index(n) + 1 for n in keep]), strict=True))
         b = ds.bounds
         bounds = (b.left, b.bottom, b.right, b.top)
+    fire_mask = None
     if active_fire is not None and active_fire.exists():
         with open_raster(active_fire) as ds:
-            fire_mask = ds.read(1) == 1
-    else:  # SWIR-bright pixels: a simple hot-spot test (B12 > 0.4 and B12 > B11)
+            fire_mask = _read_display_mask(ds)
+        if fire_mask.shape != band["B12"].shape:
+            log.info("s2_views: %s is not on the band stack's grid; showing SWIR-bright pixels instead", active_fire)
+            fire_mask = None
+    if fire_mask is None:  # SWIR-bright pixels: a simple hot-spot test (B12 > 0.4 and B12 > B11)
         fire_mask = (band["B12"] > 0.4) & (band["B12"] > band["B11"])
     rgb = V.true_colour(band)
     active = V.active_fire_view(band, fire_mask)
@@ -246,7 +284,7 @@ def road_condition(path: Path, edges: Any, *, crs: Any, synthetic: bool, source:
         from geofire.grid import open_raster
 
         with open_raster(road_probability) as ds:
-            a = ds.read(1, masked=True).filled(np.nan)
+            a = _read_display(ds, [1])[0]
             b = ds.bounds
         ax.imshow(a, extent=F.imshow_extent((b.left, b.bottom, b.right, b.top)), cmap="gray", vmin=0, vmax=3,
                   interpolation="nearest", zorder=1)
@@ -411,7 +449,8 @@ def overview(path: Path, layers: Mapping[str, Any], fire: FireTimes, *, crs: Any
         with open_raster(s2_stack) as ds:
             names = [(d or "").upper() for d in ds.descriptions]
             if all(n in names for n in ("B02", "B03", "B04")):
-                rgb = np.dstack([_stretch(ds.read(names.index(n) + 1).astype("float32")) for n in ("B04", "B03", "B02")])
+                idx = [names.index(n) + 1 for n in ("B04", "B03", "B02")]
+                rgb = np.dstack([_stretch(a) for a in _read_display(ds, idx)])
                 b = ds.bounds
                 ax.imshow(rgb, extent=F.imshow_extent((b.left, b.bottom, b.right, b.top)), zorder=0)
     iso = layers.get("fire_isochrones")
