@@ -6,7 +6,8 @@ filters initialised by :func:`geofire.roads.model.expand_input_channels`) and tr
 :func:`geofire.roads.train.train` on demo-generator UAV windows only
 (:mod:`geofire.synth.uav_windows`): 512 m x 512 m (1024^2 px at 0.5 m), world seeds 1-10,
 **never the demo seed, never overlapping the demo's 1 km UAV footprint**, each with its own
-random tracks, paved roads and village streets. Model selection on 4 windows of world seed
+random tracks, paved roads and village streets; every third window gets a village of its own.
+Model selection on 4 windows of world seed
 5000. The demo ortho (seed 20220824, the demo footprint and its road layout) is only scored at
 the end.
 
@@ -30,7 +31,10 @@ ROOT = Path(__file__).resolve().parents[1]
 DEMO_SEED = 20220824
 WINDOW_M = 512.0
 TRAIN_SEEDS = list(range(1, 11))
-N_TRAIN, N_VAL, VAL_SEED = 40, 4, 5000
+N_TRAIN, N_VAL, VAL_SEED = 48, 4, 5000
+#: every VILLAGE_EVERY-th window gets a village of its own (only Village B and the school lie
+#: outside the demo footprint)
+VILLAGE_EVERY = 3
 
 
 def windows() -> tuple[list[tuple[int, float, float]], list[tuple[int, float, float]]]:
@@ -49,8 +53,8 @@ def train_uav(out_dir: str | Path, *, minutes: float | None, epochs: int = 60, s
 
     tr, va = windows()
     return train(
-        [UAVWindows(tr, WINDOW_M)], out_dir, arch="dlinknet18_lite", in_channels=4,
-        val_sources=[UAVWindows(va, WINDOW_M)], epochs=epochs, steps_per_epoch=steps_per_epoch,
+        [UAVWindows(tr, WINDOW_M, village_every=VILLAGE_EVERY)], out_dir, arch="dlinknet18_lite", in_channels=4,
+        val_sources=[UAVWindows(va, WINDOW_M, village_every=2)], epochs=epochs, steps_per_epoch=steps_per_epoch,
         batch_size=8, crop=256, lr=lr, patience=3, scale_range=(0.85, 1.2), seed=seed, threads=threads,
         time_limit_s=None if minutes is None else minutes * 60.0, init_weights=bundled_weights_path(),
     )

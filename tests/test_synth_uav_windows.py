@@ -60,3 +60,30 @@ def test_window_image_and_mask():
     rgb, _ = W.uav_window(*args, bands=(0, 1, 2))
     assert rgb.shape == (3, 240, 240) and np.array_equal(rgb, img[:3])
     assert 0.02 < m.mean() < 0.6
+
+
+def test_window_village_of_its_own():
+    """``village=True`` puts a village (cover 5, with streets) in a window that has none."""
+    from geofire.synth.uav import RES
+
+    args = (3, 600.0, 600.0, 120.0)  # forest / fields, far from every village
+    img0, m0 = W.uav_window(*args)
+    img1, m1 = W.uav_window(*args, village=True)
+    assert m1.sum() > m0.sum() and img1.shape == img0.shape == (4, int(120 / RES), int(120 / RES))
+    assert not np.array_equal(img0, img1)
+
+
+def test_roads_stay_visible_through_the_burn_scar():
+    """Asphalt does not burn: a paved road across the scar keeps its asphalt colour, while the
+    ground beside it is painted burned."""
+    from geofire.synth import uav as U
+
+    cu, cv = (float(c) for c in S._SCAR_CENTRE)
+    world = S.World(1)
+    world.roads = [S.Way("test road", "unclassified", "asphalt", "good", 6.0, [(cu - 80, cv), (cu + 80, cv)])]
+    r = U.render(world, 120.0, 60.0, footprint=(cu - 40.0, cv - 40.0, 80.0))
+    road = r.road_mask > 0
+    assert road.mean() > 0.05
+    red = r.image[0].astype(float) / 255.0
+    assert abs(np.median(red[road]) - 0.11) < 0.02          # asphalt R 0.110
+    assert abs(np.median(red[~road]) - 0.05) < 0.02         # burned R 0.050

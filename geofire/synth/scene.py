@@ -272,6 +272,8 @@ class World:
         }
         self.rng_detail = np.random.default_rng(children[11])
         self.roads = build_roads()
+        #: villages (t, s, radius m); training windows may add their own
+        self.villages: dict[str, tuple[float, float, float]] = dict(VILLAGES)
 
     # -- coordinates helpers
     def _rc(self, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -318,7 +320,7 @@ class World:
         t, s = self.ts(u, v)
         out = np.zeros(np.shape(u), dtype=bool)
         e = self.sample("edge", u, v)
-        for vt, vs, rad in VILLAGES.values():
+        for vt, vs, rad in self.villages.values():
             out |= np.hypot(t - vt, s - vs) < rad * (1.0 + 0.15 * e)
         return out
 

@@ -92,6 +92,7 @@ def _cast_shadow(h: np.ndarray, res: float, az: float, el: float, max_dist: floa
 def _raster(geoms: list[tuple[BaseGeometry, int]], grid: Any, all_touched: bool = False) -> np.ndarray:
     from rasterio.features import rasterize
 
+    geoms = [(g, v) for g, v in geoms if not g.is_empty]
     if not geoms:
         return np.zeros(grid.shape, dtype="uint8")
     return rasterize(geoms, out_shape=grid.shape, transform=grid.transform, fill=0, dtype="uint8",
@@ -113,7 +114,7 @@ def _buildings(world: S.World, rng: np.random.Generator, road_buf: BaseGeometry,
     streets = [LineString(w.coords) for w in world.roads if w.highway in ("residential", "tertiary", "unclassified")]
     out: list[tuple[Polygon, int, float]] = []
     placed: list[Polygon] = []
-    for t, s, rad in S.VILLAGES.values():
+    for t, s, rad in world.villages.values():
         cu, cv = S.tsp(t, s)
         if not footprint.buffer(rad).contains(Polygon([(cu, cv), (cu + 1, cv), (cu, cv + 1)])):
             continue
@@ -259,7 +260,10 @@ def render(world: S.World, sun_az: float, sun_el: float,
     for k, col in enumerate(_ROOFS, start=1):
         _paint(img, roofs == k, col, 1 + 0.04 * fine)
 
-    # -- fire: burn scar, ash, flames (over everything that burns)
+    # -- fire: burn scar, ash, flames (over everything that burns: not the carriageway of a
+    # paved road nor the bare soil of a track, so roads stay visible through the scar, as in
+    # post-fire imagery; the grass strips of tracks and any overhanging crowns do burn)
+    burned = burned & ~(m_paved & ~over_p) & ~(m_track & ~grassy & ~over_t)
     _paint(img, burned, _RGBN["burned"], 1 + 0.25 * soiln)
     _paint(img, burned & (fine > 1.4), _RGBN["ash"], 1 + 0.1 * fine)
     flames = burned & (fire * (1 + 0.4 * flick) > 0.35)

@@ -59,15 +59,22 @@ def random_ways(rng: np.random.Generator, u0: float, v0: float, size: float) -> 
 
 
 def village_streets(rng: np.random.Generator, centre: tuple[float, float], radius: float) -> list[S.Way]:
-    """2-4 gently curved 4 m concrete streets through a village, plus a spur or two."""
+    """4 m concrete streets of a village: 1-3 gently curved through-streets, 1-3 streets from
+    the centre outwards (as in the demo's Village A) and 0-2 short lanes."""
     ways = []
     c = np.asarray(centre, dtype=float)
-    for k in range(int(rng.integers(2, 5))):
+    for k in range(int(rng.integers(1, 4))):
         a = rng.uniform(0, 2 * math.pi)
         b = a + math.pi + rng.uniform(-0.4, 0.4)
         off = c + rng.uniform(-0.35, 0.35, 2) * radius
         ways.append(S.Way(f"rand street {k}", "residential", "concrete", "good", 4.0,
                           _curvy(rng, off, 1.1 * radius, a, b, 0.05 * radius)))
+    for k in range(int(rng.integers(1, 4))):
+        a = rng.uniform(0, 2 * math.pi)
+        end = c + rng.uniform(0.6, 1.1) * radius * np.array([math.cos(a), math.sin(a)])
+        mid = (c + end) / 2 + rng.normal(0, 0.12 * radius, 2)
+        ways.append(S.Way(f"rand radial street {k}", "residential", "concrete", "good", 4.0,
+                          S._catmull_rom([_xy(c), _xy(mid), _xy(end)])))
     for k in range(int(rng.integers(0, 3))):
         a = rng.uniform(0, 2 * math.pi)
         p0 = c + rng.uniform(-0.4, 0.4, 2) * radius
@@ -78,20 +85,26 @@ def village_streets(rng: np.random.Generator, centre: tuple[float, float], radiu
 
 
 def uav_window(seed: int, u0: float, v0: float, size: float, *, bands: Sequence[int] = (0, 1, 2, 3),
-               streets: bool = True) -> tuple[np.ndarray, np.ndarray]:
+               streets: bool = True, village: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(image uint8 (len(bands), H, W), road mask uint8 (H, W)) of a UAV ortho of world ``seed``
     over the window at (u0, v0) with the world's roads plus random extra roads (and streets in
-    any village the window covers, when ``streets``)."""
+    any village the window covers, when ``streets``). ``village``: add a village of its own
+    (radius 110-220 m) near the window centre."""
     from geofire.synth import uav as U
 
     if box(u0, v0, u0 + size, v0 + size).intersects(box(*_bounds(DEMO_FOOTPRINT))):
         raise ValueError(f"window ({u0}, {v0}, {size}) overlaps the demo UAV footprint")
     world = S.World(seed)
+    if village:
+        vrng = np.random.default_rng([seed, 79, int(u0), int(v0)])
+        cu, cv = np.array([u0 + size / 2, v0 + size / 2]) + vrng.uniform(-0.15, 0.15, 2) * size
+        t, s = S.World.ts(np.array(cu), np.array(cv))
+        world.villages["training village"] = (float(t), float(s), float(vrng.uniform(110, 220)))
     roads = list(world.roads) + random_ways(np.random.default_rng([seed, 77]), u0, v0, size)
     if streets:
         srng = np.random.default_rng([seed, 78, int(u0), int(v0)])
         win = box(u0, v0, u0 + size, v0 + size)
-        for t, s, rad in S.VILLAGES.values():
+        for t, s, rad in world.villages.values():
             cu, cv = S.tsp(t, s)
             if win.intersects(S.point((cu, cv)).buffer(rad)):
                 roads += village_streets(srng, (cu, cv), rad)
@@ -133,9 +146,11 @@ def sample_windows(n: int, seeds: Sequence[int], size: float, *, seed: int = 0,
 
 
 def landmarks() -> list[tuple[float, float]]:
-    """Local (u, v) of the villages, the school and the burn scar's head (for ``near``)."""
+    """Local (u, v) of the villages, the school, and 8 points on the burn scar's edge where the
+    fire front burns (for ``near``; those inside the demo footprint are useless there)."""
     pts = [S.tsp(t, s) for t, s, _ in S.VILLAGES.values()]
-    pts.append(S.World(0).head_point())
+    ring = S.scar_polygon(8).exterior.coords[:-1]
+    pts += [(float(u), float(v)) for u, v in ring]
     return [(float(u), float(v)) for u, v in pts]
 
 
@@ -144,16 +159,19 @@ class UAVWindows:
     :func:`uav_window`)."""
 
     def __init__(self, windows: Sequence[tuple[int, float, float]], size: float, *,
-                 bands: Sequence[int] = (0, 1, 2, 3), streets: bool = True):
+                 bands: Sequence[int] = (0, 1, 2, 3), streets: bool = True, village_every: int = 0):
+        """``village_every``: every k-th window (k = 1, 2, ...) gets a village of its own."""
         self.windows, self.size, self.bands, self.streets = list(windows), size, tuple(bands), streets
+        self.village_every = int(village_every)
 
     def items(self) -> list[Any]:
         from geofire.roads.train import _Item
 
         out = []
-        for seed, u0, v0 in self.windows:
+        for i, (seed, u0, v0) in enumerate(self.windows):
             t = time.time()
-            img, m = uav_window(seed, u0, v0, self.size, bands=self.bands, streets=self.streets)
+            vil = self.village_every > 0 and i % self.village_every == self.village_every - 1
+            img, m = uav_window(seed, u0, v0, self.size, bands=self.bands, streets=self.streets, village=vil)
             log.info("UAV window seed %d (%.0f, %.0f): %.1f %% road, %.1f s", seed, u0, v0, 100 * m.mean(), time.time() - t)
             out.append(_Item(img.astype(np.float32), m.astype(np.uint8)))
         return out
