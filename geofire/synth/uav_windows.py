@@ -97,9 +97,9 @@ def uav_window(seed: int, u0: float, v0: float, size: float, *, bands: Sequence[
     world = S.World(seed)
     if village:
         vrng = np.random.default_rng([seed, 79, int(u0), int(v0)])
-        cu, cv = np.array([u0 + size / 2, v0 + size / 2]) + vrng.uniform(-0.15, 0.15, 2) * size
-        t, s = S.World.ts(np.array(cu), np.array(cv))
-        world.villages["training village"] = (float(t), float(s), float(vrng.uniform(110, 220)))
+        vc = np.array([u0 + size / 2, v0 + size / 2]) + vrng.uniform(-0.15, 0.15, 2) * size
+        vt, vs = S.World.ts(vc[0], vc[1])
+        world.villages["training village"] = (float(vt), float(vs), float(vrng.uniform(110, 220)))
     roads = list(world.roads) + random_ways(np.random.default_rng([seed, 77]), u0, v0, size)
     if streets:
         srng = np.random.default_rng([seed, 78, int(u0), int(v0)])
