@@ -63,6 +63,21 @@ def test_wind_moves_fire_downwind_and_arrival_minutes():
     np.testing.assert_allclose(m[ca.burnt], ca.arrival_step[ca.burnt] * 10 / 60)
 
 
+def test_set_wind_starts_a_new_wind_period():
+    """Wind from the west for 10 steps, then from the north: the source drifts east, then south."""
+    ca = _ca(wind_speed_mps=10.0, rotation_std_deg=0.0, drift_factor=0.1, cell_size_m=10.0, step_duration_s=10.0)
+    ca.run(10)
+    assert ca.source_rc == pytest.approx([40.0, 50.0])
+    ca.set_wind(0.0, 5.0)
+    assert ca.wind_towards_deg == pytest.approx(180.0) and ca.wind_speed_mps == 5.0
+    ca.run(10)
+    assert ca.source_rc == pytest.approx([45.0, 50.0])
+    with pytest.raises(ConfigError):
+        ca.set_wind(float("nan"), 1.0)
+    with pytest.raises(ConfigError):
+        ca.set_wind(90.0, -1.0)
+
+
 def test_non_flammable_barrier_stops_fire():
     fl = np.ones((81, 81), bool)
     fl[:, 50] = False  # a river

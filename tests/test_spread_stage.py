@@ -95,6 +95,29 @@ def test_ca_step_and_smoke_wind(aoi_file, tmp_path):
         np.testing.assert_array_equal(ds.read(1), a)
 
 
+def test_ca_follows_the_wind_series(aoi_file, tmp_path):
+    """The CA steps through the wind series: wind from the west, then after 20 min from the
+    north -> the fire ends further south than under the west wind alone."""
+    from geofire.workflow.stages.spread import run_fire_spread
+
+    def centroid(series):
+        section = {"model": "ca", "horizon_h": 1, "isochrone_interval_min": 20, "quicklooks": False,
+                   "ignition": {"points": [{"lon": 106.385, "lat": 29.84}]},
+                   "wind": {"series": series}, "ca": {"spread_probability": 0.8, "step_s": 60, "seed": 3,
+                                                      "rotation_std_deg": 0.0}}
+        d = tmp_path / str(len(series))
+        d.mkdir()
+        out = run_fire_spread(_ctx(_wf(aoi_file, d, section), d, {}))
+        with rasterio.open(out["fire_arrival"]) as ds:
+            rows, cols = np.nonzero(np.isfinite(ds.read(1)))
+        return rows.mean(), cols.mean()
+
+    west = [{"time": "2022-08-24T05:00:00Z", "from_deg": 270, "speed_mps": 3}]
+    r1, c1 = centroid(west)
+    r2, c2 = centroid(west + [{"time": "2022-08-24T06:20:00Z", "from_deg": 0, "speed_mps": 3}])
+    assert r2 > r1 + 2 and c2 < c1, (r1, c1, r2, c2)  # turned south, less far east
+
+
 def test_firms_ignition_and_calibration(tmp_path):
     """Real FIRMS hotspots over EMSR408 AOI05: ignition from the first day, calibration against
     the hotspots up to the reference time, restart from them."""

@@ -179,6 +179,7 @@ class CellularAutomaton:
         self.radius_growth_cells = float(radius_growth_cells)
         self.step_duration_s = float(step_duration_s)
         self.rng = np.random.default_rng(seed)
+        self._drift_per_mps = drift_factor * step_duration_s / cell_size_m
         self._wind = _towards_vector_rc(wind_from_deg)
         self.source_rc = np.array([r0, c0], dtype="float64")
         self.radius_cells = float(initial_radius_cells)
@@ -214,6 +215,17 @@ class CellularAutomaton:
         return (self.wind_towards_deg + 180.0) % 360.0
 
     # ---- dynamics -----------------------------------------------------------------------
+    def set_wind(self, wind_from_deg: float, wind_speed_mps: float) -> None:
+        """A new wind period: the wind direction and the source drift restart from these
+        values (the random rotation then continues from the new direction)."""
+        if not math.isfinite(wind_from_deg):
+            raise ConfigError(f"wind_from_deg must be finite, got {wind_from_deg}")
+        if not (math.isfinite(wind_speed_mps) and wind_speed_mps >= 0):
+            raise ConfigError(f"wind_speed_mps must be a finite number >= 0, got {wind_speed_mps}")
+        self._wind = _towards_vector_rc(wind_from_deg)
+        self.wind_speed_mps = float(wind_speed_mps)
+        self.drift_cells_per_step = wind_speed_mps * self._drift_per_mps
+
     def step(self) -> int:
         """Advance one step (I2); returns the number of newly ignited cells."""
         # (a) random rotation of the wind vector by a rotation matrix (I3)

@@ -617,15 +617,28 @@ def _run_ca(cfg: Config, grid: GeoGrid, fuel: np.ndarray, t0: np.ndarray, wind: 
         radius = c.initial_radius_m / grid.cell_size
     else:
         radius = max(0.5, math.sqrt(finite.sum() / math.pi))
-    p0 = wind.periods[0]
-    speed = p0.speed_mps
+    periods = list(wind.periods)
+
+    def period_at(t_min: float) -> Any:
+        started = [p for p in periods if p.start_min <= t_min]
+        return started[-1] if started else periods[0]
+
+    p0 = period_at(t_start)
     model = CellularAutomaton(flammable, spread_probability=c.spread_probability, wind_from_deg=p0.from_deg,
-                              wind_speed_mps=speed, fire_rc=rc, initial_radius_cells=radius,
+                              wind_speed_mps=p0.speed_mps, fire_rc=rc, initial_radius_cells=radius,
                               rotation_std_deg=c.rotation_std_deg, seed=c.seed, cell_size_m=grid.cell_size,
                               step_duration_s=c.step_s, drift_factor=c.drift_factor,
                               radius_growth_cells=c.radius_growth_cells)
     n_steps = int(math.ceil((cfg.horizon_h * 60.0 - t_start) * 60.0 / c.step_s))
-    model.run(max(0, n_steps))
+    current = p0
+    for k in range(max(0, n_steps)):
+        # each step runs under the wind period in force at its start (the wind series of the
+        # workflow, as the Rothermel model uses it)
+        p = period_at(t_start + k * c.step_s / 60.0)
+        if p is not current:
+            model.set_wind(p.from_deg, p.speed_mps)
+            current = p
+        model.step()
     out = model.arrival_minutes() + np.float32(t_start)
     # the ignition cells themselves burn from their own time
     out = np.where(finite, np.minimum(np.nan_to_num(out, nan=np.inf), t0), out).astype("float32")
