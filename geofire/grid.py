@@ -30,6 +30,7 @@ from geofire.errors import CRSError, InputDataError
 __all__ = [
     "GeoGrid",
     "atomic_output",
+    "cog_copy",
     "read_to_grid",
     "reproject_array",
     "sample_along_line",
@@ -274,12 +275,20 @@ def write_raster(
                 profile.pop("blockxsize", None)
                 profile.pop("blockysize", None)
                 _write(staging, arr, profile, descriptions, tags)
-                rasterio.shutil.copy(
-                    staging, tmp, driver="COG", compress="DEFLATE",
-                    predictor="FLOATING_POINT" if is_float else "YES",
-                    overview_resampling=overview_resampling, blocksize=256,
-                )
+                cog_copy(staging, tmp, is_float=is_float, overview_resampling=overview_resampling)
     return dst
+
+
+def cog_copy(src: str | os.PathLike[str], dst: str | os.PathLike[str], *, is_float: bool,
+             overview_resampling: str | None = None, **options: Any) -> None:
+    """Copy a GeoTIFF to a Cloud-Optimized GeoTIFF with geofire's settings (DEFLATE with the
+    floating-point or horizontal predictor, 256 px blocks, BigTIFF when needed); every COG
+    geofire writes goes through here. ``options``: further COG creation options."""
+    opts: dict[str, Any] = {"compress": "DEFLATE", "predictor": "FLOATING_POINT" if is_float else "YES",
+                            "blocksize": 256, "BIGTIFF": "IF_SAFER", **options}
+    if overview_resampling is not None:
+        opts["overview_resampling"] = overview_resampling
+    rasterio.shutil.copy(src, dst, driver="COG", **opts)
 
 
 def _write(path: Path, arr: np.ndarray, profile: dict[str, Any], descriptions: Sequence[str] | None,

@@ -85,10 +85,9 @@ def write_ndvi_raster(src: str | os.PathLike[str], dst: str | os.PathLike[str], 
     import tempfile
 
     import rasterio
-    import rasterio.shutil
     from rasterio.windows import Window
 
-    from geofire.grid import GeoGrid, atomic_output, open_raster
+    from geofire.grid import GeoGrid, atomic_output, cog_copy, open_raster
 
     dst = Path(dst)
     with open_raster(src) as ds:
@@ -112,8 +111,7 @@ def write_ndvi_raster(src: str | os.PathLike[str], dst: str | os.PathLike[str], 
                     out.write(np.where(v, ndvi(red, nir), np.nan).astype(np.float32), 1, window=w)
                 out.set_band_description(1, "ndvi")
             with atomic_output(dst) as tmp:
-                rasterio.shutil.copy(tmp_src, tmp, driver="COG", compress="DEFLATE", predictor="FLOATING_POINT",
-                                     blocksize=256, BIGTIFF="IF_SAFER")
+                cog_copy(tmp_src, tmp, is_float=True)
     return dst
 
 

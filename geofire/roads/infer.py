@@ -276,10 +276,9 @@ def predict_raster(
     per-band (low, high).
     """
     import rasterio
-    import rasterio.shutil
     from rasterio.windows import Window
 
-    from geofire.grid import GeoGrid, atomic_output, open_raster
+    from geofire.grid import GeoGrid, atomic_output, cog_copy, open_raster
 
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"threshold must be in (0, 1), got {threshold}")
@@ -337,12 +336,10 @@ def predict_raster(
                 _run(reader, grid.shape, predictor, sink, tile=tile, overlap=overlap, progress=progress)
                 pds.update_tags(THRESHOLD=str(threshold), SOURCE=str(src))
             with atomic_output(prob_dst) as tmp:
-                rasterio.shutil.copy(sp, tmp, driver="COG", compress="DEFLATE", predictor="FLOATING_POINT",
-                                     blocksize=256, BIGTIFF="IF_SAFER")
+                cog_copy(sp, tmp, is_float=True)
             mpath = None
             if mask_path:
                 mpath = Path(mask_path)
                 with atomic_output(mpath) as tmp:
-                    rasterio.shutil.copy(sm, tmp, driver="COG", compress="DEFLATE", predictor="YES",
-                                         blocksize=256, overview_resampling="nearest", BIGTIFF="IF_SAFER")
+                    cog_copy(sm, tmp, is_float=False, overview_resampling="nearest")
     return prob_dst, mpath

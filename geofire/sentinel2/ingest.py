@@ -21,7 +21,7 @@ import numpy as np
 from rasterio.enums import Resampling
 from rasterio.windows import Window
 
-from geofire.grid import GeoGrid, atomic_output
+from geofire.grid import GeoGrid, atomic_output, cog_copy
 from geofire.sentinel2.bands import BAND_NAMES, canonical_band
 from geofire.sentinel2.readers import SceneSource
 from geofire.sentinel2.stack import (
@@ -84,7 +84,6 @@ class BlockWriter:
             self._ds.write(arr, band, window=window)
 
     def close(self) -> Path:
-        import rasterio.shutil
 
         self._ds.close()
         try:
@@ -92,10 +91,8 @@ class BlockWriter:
                 os.replace(self.staging, self.path)
                 return self.path
             with atomic_output(self.path) as tmp:
-                rasterio.shutil.copy(self.staging, tmp, driver="COG", compress="DEFLATE",
-                                     predictor="FLOATING_POINT" if self.is_float else "YES",
-                                     overview_resampling=self.overview_resampling, blocksize=256,
-                                     BIGTIFF="IF_SAFER", NUM_THREADS="2")
+                cog_copy(self.staging, tmp, is_float=self.is_float, overview_resampling=self.overview_resampling,
+                         NUM_THREADS="2")
         finally:
             self._td.cleanup()
         return self.path
