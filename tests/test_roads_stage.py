@@ -37,6 +37,29 @@ def test_config_validation(tmp_path):
     assert wf.roads.model == "bundled" and wf.roads.ndvi_source == "auto"
 
 
+def test_bundled_model_names(tmp_path):
+    """`bundled` and `bundled-uav` name the shipped weights; the UAV model takes R, G, B, NIR, so
+    an RGB ortho gets a clear error; an unknown name is a missing checkpoint."""
+    from geofire.errors import ConfigError, InputDataError
+    from geofire.roads.pipeline import segment_ortho
+    from geofire.roads.segment import bundled_weights_path, load_model
+    from geofire.workflow.stages.roads import _files
+
+    vegas = str(DATA / "vegas" / "RGB-PanSharpen_AOI_2_Vegas_img0.tif")
+    wf = _wf(tmp_path, {"ortho": vegas, "model": "bundled-uav"})
+    assert wf.roads.model == "bundled-uav"
+    assert bundled_weights_path("bundled-uav") in _files(wf)  # new weights -> new cache key
+    assert load_model("bundled-uav").in_channels == 4 and load_model("bundled").in_channels == 3
+    with pytest.raises(ConfigError, match="bundled-uav"):
+        bundled_weights_path("bundled-xl")
+    with pytest.raises(ValidationError, match="checkpoint not found"):
+        _wf(tmp_path, {"ortho": vegas, "model": "bundled-xl"})
+    with pytest.raises(InputDataError, match="RGB\\+NIR"):
+        segment_ortho(vegas, tmp_path / "p.tif", tmp_path / "m.tif", bands=["red", "green", "blue", "alpha"],
+                      model="bundled-uav", device="cpu")
+    assert not (tmp_path / "p.tif").exists()
+
+
 def test_vegas_workflow_file_validates():
     from geofire.workflow.loader import load_workflow
 

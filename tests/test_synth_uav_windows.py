@@ -87,3 +87,16 @@ def test_roads_stay_visible_through_the_burn_scar():
     red = r.image[0].astype(float) / 255.0
     assert abs(np.median(red[road]) - 0.11) < 0.02          # asphalt R 0.110
     assert abs(np.median(red[~road]) - 0.05) < 0.02         # burned R 0.050
+
+
+def test_window_truth_graph_matches_its_mask():
+    """The centrelines of a window and its road mask agree: mask -> graph scores APLS > 0.9
+    against the centreline graph, on the window's own grid."""
+    from geofire.roads.apls import apls
+    from geofire.roads.skeleton import mask_to_graph
+
+    r = W.render_window(5000, 0.0, 0.0, 300.0, village=True)
+    grid, truth = W.window_truth(r)
+    assert grid.shape == r.road_mask.shape and r.footprint == (0.0, 0.0, 300.0)
+    assert truth.number_of_edges() > 10
+    assert apls(truth, mask_to_graph(r.road_mask, grid)).apls > 0.9

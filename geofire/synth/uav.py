@@ -55,6 +55,7 @@ class UAVResult:
     road_mask: np.ndarray      # uint8 (H, W): 1 road
     lines: list[dict[str, Any]]  # clipped centrelines (local coords) with attributes
     n_buildings: int
+    footprint: tuple[float, float, float] = (S.UAV_U0, S.UAV_V0, S.UAV_SIZE)  # (u0, v0, size) local m
 
 
 def _c(name: str) -> np.ndarray:
@@ -284,7 +285,7 @@ def render(world: S.World, sun_az: float, sun_el: float,
                 continue
             lines.append({"geometry": g, "name": w.name, "highway": w.highway, "surface": w.surface,
                           "condition": w.condition, "width_m": w.width_m})
-    return UAVResult(image, mask, lines, len(blds))
+    return UAVResult(image, mask, lines, len(blds), fp)
 
 
 __all__ = ["UAVResult", "render", "RES", "DN_SCALE"]

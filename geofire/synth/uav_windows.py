@@ -84,12 +84,13 @@ def village_streets(rng: np.random.Generator, centre: tuple[float, float], radiu
     return ways
 
 
-def uav_window(seed: int, u0: float, v0: float, size: float, *, bands: Sequence[int] = (0, 1, 2, 3),
-               streets: bool = True, village: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """(image uint8 (len(bands), H, W), road mask uint8 (H, W)) of a UAV ortho of world ``seed``
-    over the window at (u0, v0) with the world's roads plus random extra roads (and streets in
-    any village the window covers, when ``streets``). ``village``: add a village of its own
-    (radius 110-220 m) near the window centre."""
+def render_window(seed: int, u0: float, v0: float, size: float, *, streets: bool = True,
+                  village: bool = False) -> Any:
+    """The :class:`geofire.synth.uav.UAVResult` (4-band image, road mask, clipped centrelines in
+    local coordinates) of a UAV ortho of world ``seed`` over the window at (u0, v0), with the
+    world's roads plus random extra roads (and streets in any village the window covers, when
+    ``streets``). ``village``: add a village of its own (radius 110-220 m) near the window
+    centre. Refuses windows that touch the demo footprint."""
     from geofire.synth import uav as U
 
     if box(u0, v0, u0 + size, v0 + size).intersects(box(*_bounds(DEMO_FOOTPRINT))):
@@ -111,8 +112,29 @@ def uav_window(seed: int, u0: float, v0: float, size: float, *, bands: Sequence[
     world.roads = roads
     clon, clat = (S.AOI_LONLAT[0] + S.AOI_LONLAT[2]) / 2, (S.AOI_LONLAT[1] + S.AOI_LONLAT[3]) / 2
     az, el = S.sun_position(S.SENSING_TIME, clon, clat)
-    r = U.render(world, az, el, footprint=(u0, v0, size))
+    return U.render(world, az, el, footprint=(u0, v0, size))
+
+
+def uav_window(seed: int, u0: float, v0: float, size: float, *, bands: Sequence[int] = (0, 1, 2, 3),
+               streets: bool = True, village: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(image uint8 (len(bands), H, W), road mask uint8 (H, W)) of :func:`render_window`."""
+    r = render_window(seed, u0, v0, size, streets=streets, village=village)
     return r.image[list(bands)], r.road_mask
+
+
+def window_truth(result: Any) -> tuple[Any, Any]:
+    """(grid, truth road graph in the grid's CRS) of a rendered window, from its centrelines."""
+    import geopandas as gpd
+    from shapely import affinity
+
+    from geofire.roads.vector import graph_from_lines
+    from geofire.synth.uav import RES
+
+    grid = S.uav_grid(RES, result.footprint)
+    g = gpd.GeoDataFrame({"highway": ["road"] * len(result.lines)},
+                         geometry=[affinity.translate(d["geometry"], S.SCENE_X0, S.SCENE_Y0) for d in result.lines],
+                         crs=S.CRS_UTM)
+    return grid, graph_from_lines(g, node_crossings=True)
 
 
 def _bounds(fp: tuple[float, float, float]) -> tuple[float, float, float, float]:
@@ -180,5 +202,5 @@ class UAVWindows:
         return f"UAVWindows({len(self.windows)} windows of {self.size:.0f} m)"
 
 
-__all__ = ["DEMO_FOOTPRINT", "random_ways", "village_streets", "uav_window", "sample_windows", "landmarks",
+__all__ = ["DEMO_FOOTPRINT", "random_ways", "village_streets", "render_window", "uav_window", "window_truth", "sample_windows", "landmarks",
            "UAVWindows"]
