@@ -182,7 +182,8 @@ class UAVWindows:
 
     def __init__(self, windows: Sequence[tuple[int, float, float]], size: float, *,
                  bands: Sequence[int] = (0, 1, 2, 3), streets: bool = True, village_every: int = 0):
-        """``village_every``: every k-th window (k = 1, 2, ...) gets a village of its own."""
+        """``village_every`` = k > 0: windows k, 2k, 3k, ... (counting from 1) get a village of
+        their own."""
         self.windows, self.size, self.bands, self.streets = list(windows), size, tuple(bands), streets
         self.village_every = int(village_every)
 
@@ -202,5 +203,5 @@ class UAVWindows:
         return f"UAVWindows({len(self.windows)} windows of {self.size:.0f} m)"
 
 
-__all__ = ["DEMO_FOOTPRINT", "random_ways", "village_streets", "render_window", "uav_window", "window_truth", "sample_windows", "landmarks",
-           "UAVWindows"]
+__all__ = ["DEMO_FOOTPRINT", "random_ways", "village_streets", "render_window", "uav_window", "window_truth",
+           "sample_windows", "landmarks", "UAVWindows"]
