@@ -37,26 +37,28 @@ N_TRAIN, N_VAL, VAL_SEED = 48, 4, 5000
 VILLAGE_EVERY = 3
 
 
-def windows() -> tuple[list[tuple[int, float, float]], list[tuple[int, float, float]]]:
+def windows(n_train: int = N_TRAIN, seeds: list[int] = TRAIN_SEEDS, layout_seed: int = 0
+            ) -> tuple[list[tuple[int, float, float]], list[tuple[int, float, float]]]:
     from geofire.synth.uav_windows import landmarks, sample_windows
 
     near = landmarks()
-    return (sample_windows(N_TRAIN, TRAIN_SEEDS, WINDOW_M, seed=0, near=near),
+    return (sample_windows(n_train, seeds, WINDOW_M, seed=layout_seed, near=near),
             sample_windows(N_VAL, [VAL_SEED], WINDOW_M, seed=1, near=near))
 
 
 def train_uav(out_dir: str | Path, *, minutes: float | None, epochs: int = 60, steps_per_epoch: int = 50,
-              seed: int = 11, threads: int = 2, lr: float = 5e-4) -> Any:
+              seed: int = 11, threads: int = 2, lr: float = 5e-4, patience: int = 3, init: str | None = None,
+              n_train: int = N_TRAIN, seeds: list[int] = TRAIN_SEEDS, layout_seed: int = 0) -> Any:
     from geofire.roads.segment import bundled_weights_path
     from geofire.roads.train import train
     from geofire.synth.uav_windows import UAVWindows
 
-    tr, va = windows()
+    tr, va = windows(n_train, seeds, layout_seed)
     return train(
         [UAVWindows(tr, WINDOW_M, village_every=VILLAGE_EVERY)], out_dir, arch="dlinknet18_lite", in_channels=4,
         val_sources=[UAVWindows(va, WINDOW_M, village_every=2)], epochs=epochs, steps_per_epoch=steps_per_epoch,
-        batch_size=8, crop=256, lr=lr, patience=3, scale_range=(0.85, 1.2), seed=seed, threads=threads,
-        time_limit_s=None if minutes is None else minutes * 60.0, init_weights=bundled_weights_path(),
+        batch_size=8, crop=256, lr=lr, patience=patience, scale_range=(0.85, 1.2), seed=seed, threads=threads,
+        time_limit_s=None if minutes is None else minutes * 60.0, init_weights=init or bundled_weights_path(),
     )
 
 
@@ -74,6 +76,13 @@ def main() -> int:
     ap.add_argument("--out", default=str(Path(tempfile.gettempdir()) / "roads_uav"))
     ap.add_argument("--minutes", type=float, default=None, help="optional wall-clock training limit")
     ap.add_argument("--lr", type=float, default=5e-4)
+    ap.add_argument("--patience", type=int, default=3)
+    ap.add_argument("--epochs", type=int, default=60)
+    ap.add_argument("--seed", type=int, default=11, help="training seed (crops, augmentation)")
+    ap.add_argument("--init", default=None, help="checkpoint to start from (default: the bundled RGB model)")
+    ap.add_argument("--n-train", type=int, default=N_TRAIN, help="number of training windows")
+    ap.add_argument("--world-seeds", default="1-10", help="world seeds of the training windows, e.g. 1-30")
+    ap.add_argument("--layout-seed", type=int, default=0, help="seed of the window placement")
     ap.add_argument("--evaluate", nargs="*", default=None, metavar="MODEL", help="only score these checkpoints")
     ap.add_argument("--demo-dir", default=str(Path(tempfile.gettempdir()) / "geofire_demo"))
     args = ap.parse_args()
@@ -83,7 +92,10 @@ def main() -> int:
             print(json.dumps(evaluate(m, args.demo_dir), default=float, indent=1), flush=True)
         return 0
     t = time.time()
-    r = train_uav(args.out, minutes=args.minutes, lr=args.lr)
+    a, b = (int(x) for x in args.world_seeds.split("-"))
+    r = train_uav(args.out, minutes=args.minutes, lr=args.lr, patience=args.patience, epochs=args.epochs,
+                  seed=args.seed, init=args.init, n_train=args.n_train, seeds=list(range(a, b + 1)),
+                  layout_seed=args.layout_seed)
     print(json.dumps({"best": str(r.best_path), "score": r.best_score, "minutes": (time.time() - t) / 60,
                       "history": r.history}, default=float, indent=1))
     return 0

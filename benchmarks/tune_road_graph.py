@@ -20,10 +20,12 @@ from typing import Any
 import numpy as np
 
 TUNE_SEED, TUNE_SIZE, TUNE_N = 6000, 800.0, 4
-THRESHOLDS = (0.4, 0.5)
-MIN_COMPONENT_M = (20.0, 50.0, 80.0)
-GAP_M = (15.0, 30.0, 45.0)
-SPUR_M = (6.0, 12.0)
+THRESHOLDS = (0.2, 0.3, 0.4, 0.5)
+GAP_M = (15.0, 30.0, 45.0, 60.0, 90.0)
+GAP_ANGLE_DEG = (30.0, 45.0, 60.0)
+JOIN_M = (0.0, 15.0, 30.0, 45.0)
+# a first search on the stage-1 model also tried min_component_m 20/50/80 (no effect, < 0.001)
+# and spur_m 6/12 (12 always worse by 0.02-0.1): both stay at their defaults
 
 
 def tuning_windows() -> list[tuple[int, float, float]]:
@@ -66,14 +68,15 @@ def main() -> int:
     t0 = time.time()
     wins = probabilities(args.model)
     rows = []
-    for thr, mc, gap, spur in itertools.product(THRESHOLDS, MIN_COMPONENT_M, GAP_M, SPUR_M):
-        prm = GraphParams(min_component_m=mc, gap_m=gap, spur_m=spur)
-        rows.append({"threshold": thr, "min_component_m": mc, "gap_m": gap, "spur_m": spur,
+    for thr, gap, ang, join in itertools.product(THRESHOLDS, GAP_M, GAP_ANGLE_DEG, JOIN_M):
+        prm = GraphParams(gap_m=gap, gap_angle_deg=ang, join_m=join)
+        rows.append({"threshold": thr, "gap_m": gap, "gap_angle_deg": ang, "join_m": join,
                      "apls": round(score(wins, thr, prm), 4)})
         print(json.dumps(rows[-1]), flush=True)
     rows.sort(key=lambda r: -r["apls"])
-    default = next(r for r in rows if r["threshold"] == 0.5 and r["min_component_m"] == 20.0
-                   and r["gap_m"] == 15.0 and r["spur_m"] == 6.0)
+    dflt = GraphParams()
+    default = next(r for r in rows if r["threshold"] == 0.5 and r["gap_m"] == dflt.gap_m
+                   and r["gap_angle_deg"] == dflt.gap_angle_deg and r["join_m"] == dflt.join_m)
     print(json.dumps({"model": args.model, "best": rows[0], "defaults": default, "top5": rows[:5],
                       "minutes": round((time.time() - t0) / 60, 1)}, indent=1))
     return 0

@@ -74,14 +74,44 @@ def test_spur_pruning_and_gap_bridging():
     assert sum(d.get("gap_bridged", False) for *_, d in physical_edges(G)) == 0  # merged into one edge
     assert _phys_lengths(G)[0] == pytest.approx(380, abs=3)
     # without bridging the gap stays
-    G2 = mask_to_graph(m, _grid(100, 400), GraphParams(gap_m=0))
+    G2 = mask_to_graph(m, _grid(100, 400), GraphParams(gap_m=0, join_m=0))
     assert nx.number_weakly_connected_components(G2) == 2
-    # a perpendicular dead end is not bridged (not collinear)
+    # a dead end pointing at the side of another road is not a collinear gap ...
     m3 = np.zeros((200, 200), np.uint8)
     cv2.line(m3, (10, 100), (95, 100), 1, 5)
     cv2.line(m3, (105, 20), (105, 180), 1, 5)
-    G3 = mask_to_graph(m3, _grid(200, 200), GraphParams(gap_m=15, gap_angle_deg=30))
+    G3 = mask_to_graph(m3, _grid(200, 200), GraphParams(gap_m=15, gap_angle_deg=30, join_m=0))
     assert nx.number_weakly_connected_components(G3) == 2
+
+
+def test_dead_end_joins_the_road_it_points_at():
+    """T-junction gap: a road ending 10 m short of another road, pointing at it, is joined to
+    it; the other road is split at the junction and keeps its length."""
+    m = np.zeros((200, 200), np.uint8)
+    cv2.line(m, (10, 100), (95, 100), 1, 5)
+    cv2.line(m, (105, 20), (105, 180), 1, 5)
+    grid = _grid(200, 200)
+    G = mask_to_graph(m, grid, GraphParams(gap_m=15, gap_angle_deg=30, join_m=15))
+    assert nx.number_weakly_connected_components(G) == 1
+    deg3 = [n for n in G.nodes if G.nodes[n]["street_count"] == 3]
+    assert len(deg3) == 1
+    x, y = G.nodes[deg3[0]]["x"], G.nodes[deg3[0]]["y"]
+    ex, ey = grid.pixel_to_map(100, 105)
+    assert abs(x - ex) < 2.5 and abs(y - ey) < 2.5  # where the end's outward ray meets the road
+    lengths = sorted(_phys_lengths(G))
+    assert sum(lengths) == pytest.approx(85 + 10 + 160, abs=6)
+    assert sum(d.get("gap_bridged", False) for *_, d in physical_edges(G)) == 1 or len(lengths) == 3
+    # too far (20 m > join_m), pointing away, or parallel: not joined
+    for far in ((10, 100, 85, 100), (95, 100, 180, 100)):
+        m2 = np.zeros((200, 200), np.uint8)
+        cv2.line(m2, far[:2], far[2:], 1, 5)
+        cv2.line(m2, (105, 20), (105, 180), 1, 5) if far[0] == 10 else cv2.line(m2, (60, 20), (60, 180), 1, 5)
+        G2 = mask_to_graph(m2, grid, GraphParams(gap_m=15, join_m=15))
+        assert nx.number_weakly_connected_components(G2) == 2, far
+    m4 = np.zeros((200, 200), np.uint8)
+    cv2.line(m4, (10, 100), (150, 100), 1, 5)
+    cv2.line(m4, (10, 110), (150, 110), 1, 5)
+    assert nx.number_weakly_connected_components(mask_to_graph(m4, grid, GraphParams(join_m=15))) == 2
 
 
 def test_trace_is_int64_safe_and_handles_empty():

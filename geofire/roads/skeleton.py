@@ -49,6 +49,7 @@ class GraphParams:
     spur_m: float = 6.0
     gap_m: float = 15.0
     gap_angle_deg: float = 30.0
+    join_m: float = 15.0
     merge_m: float = 3.0
     min_component_m: float = 20.0
     simplify_m: float = 1.0
@@ -56,7 +57,7 @@ class GraphParams:
     speed_mps: float = 25.0 / 3.6
 
     def __post_init__(self) -> None:
-        for name in ("spur_m", "gap_m", "merge_m", "min_component_m", "simplify_m"):
+        for name in ("spur_m", "gap_m", "join_m", "merge_m", "min_component_m", "simplify_m"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v >= 0 and math.isfinite(v)):
                 raise ConfigError(f"graph cleanup parameter {name} must be a finite number >= 0, got {v!r}")
@@ -385,6 +386,92 @@ def _bridge_gaps(G: nx.MultiGraph, gap_m: float, angle_deg: float) -> int:
     return added
 
 
+def _join_dead_ends(G: nx.MultiGraph, join_m: float, angle_deg: float) -> int:
+    """T-junction gaps: a dead end whose outward direction meets another road within
+    ``join_m`` (the ray itself, or the nearest point of that road when it lies within
+    ``angle_deg`` of the ray) is joined to that road, which is split there. Not when the two
+    are already linked by a path under 3x the gap (a road bending back on itself). Every dead
+    end is matched against the graph as it was before any join."""
+    if join_m <= 0:
+        return 0
+    import shapely
+    from shapely.geometry import Point
+    from shapely.ops import nearest_points, substring
+
+    ends = [n for n in G.nodes if G.degree(n) == 1]
+    if not ends:
+        return 0
+    keys = list(G.edges(keys=True))
+    lines = [shapely.linestrings(_oriented(G, u, v, k)) for u, v, k in keys]
+    tree = shapely.STRtree(lines)
+    for (u, v, k), ln in zip(keys, lines, strict=True):
+        G.edges[u, v, k]["_w"] = float(ln.length)
+    cos_max = math.cos(math.radians(angle_deg))
+    joins: dict[int, list[tuple[float, Any, np.ndarray]]] = {}
+    for n in ends:
+        d = _end_direction(G, n, max(join_m, 10.0))
+        if d is None:
+            continue
+        p = np.array([G.nodes[n]["x"], G.nodes[n]["y"]])
+        (eu, ev, ek), = G.edges(n, keys=True)
+        ray = shapely.linestrings([p, p + d * join_m])
+        best: tuple[float, int, np.ndarray] | None = None
+        for i in tree.query(Point(p).buffer(join_m)):
+            u, v, k = keys[i]
+            if {u, v} == {eu, ev} and k == ek:
+                continue
+            hit = lines[i].intersection(ray)
+            if not hit.is_empty:
+                q = min((np.asarray(g.coords[0]) for g in getattr(hit, "geoms", [hit])),
+                        key=lambda c: float(np.hypot(*(c - p))))
+            else:
+                q = np.asarray(nearest_points(lines[i], Point(p))[0].coords[0])
+                off = q - p
+                L0 = float(np.hypot(*off))
+                if L0 == 0 or L0 > join_m or (off / L0) @ d < cos_max:
+                    continue
+            L = float(np.hypot(*(q - p)))
+            if L > 0 and (best is None or L < best[0]):
+                best = (L, int(i), q)
+        if best is None:
+            continue
+        L, i, q = best
+        near = nx.single_source_dijkstra_path_length(G, n, cutoff=3 * L, weight="_w")
+        if keys[i][0] in near or keys[i][1] in near:
+            continue
+        joins.setdefault(i, []).append((float(lines[i].project(Point(q))), n, p))
+    for i, todo in joins.items():
+        u, v, k = keys[i]
+        line = lines[i]
+        cut = [0.0]
+        ends_at: list[Any] = [u]
+        for s_at, n, p in sorted(todo, key=lambda t: t[0]):
+            if s_at <= 1e-6 or s_at >= line.length - 1e-6:  # meets the road at its node
+                t = u if s_at <= 1e-6 else v
+                G.add_edge(n, t, coords=np.vstack([p, [G.nodes[t]["x"], G.nodes[t]["y"]]]), bridged=True)
+                continue
+            if s_at - cut[-1] < 1e-6 and len(cut) > 1:  # a second road meeting the same point
+                t = ends_at[-1]
+                G.add_edge(n, t, coords=np.vstack([p, [G.nodes[t]["x"], G.nodes[t]["y"]]]), bridged=True)
+                continue
+            new = ("join", n)
+            q = line.interpolate(s_at)
+            G.add_node(new, x=float(q.x), y=float(q.y))
+            G.add_edge(n, new, coords=np.array([p, [q.x, q.y]]), bridged=True)
+            cut.append(s_at)
+            ends_at.append(new)
+        if len(cut) == 1:
+            continue
+        G.remove_edge(u, v, k)
+        cut.append(float(line.length))
+        ends_at.append(v)
+        for j in range(len(cut) - 1):
+            G.add_edge(ends_at[j], ends_at[j + 1], coords=np.asarray(substring(line, cut[j], cut[j + 1]).coords))
+    for *_, d in G.edges(data=True):
+        d.pop("_w", None)
+    return sum(len(t) for t in joins.values())
+
+
 def _merge_close_nodes(G: nx.MultiGraph, merge_m: float) -> int:
     """Contract edges shorter than ``merge_m`` between two junctions (one pass over the edges
     per round, rounds until nothing changes: O(E) per round)."""
@@ -441,6 +528,7 @@ def clean_graph(G: nx.MultiGraph, *, crs: Any, params: GraphParams | None = None
     _merge_degree2(G)
     n_spur += _prune_spurs(G, prm.spur_m)
     n_gap = _bridge_gaps(G, prm.gap_m, prm.gap_angle_deg)
+    n_join = _join_dead_ends(G, prm.join_m, prm.gap_angle_deg)
     _merge_degree2(G)
     small = 0
     for comp in list(nx.connected_components(G)):
@@ -448,8 +536,8 @@ def clean_graph(G: nx.MultiGraph, *, crs: Any, params: GraphParams | None = None
         if L < prm.min_component_m:
             G.remove_nodes_from(comp)
             small += 1
-    log.info("cleanup: %d spurs pruned, %d node merges, %d gaps bridged, %d small components dropped",
-             n_spur, n_merge, n_gap, small)
+    log.info("cleanup: %d spurs pruned, %d node merges, %d gaps bridged, %d dead ends joined, "
+             "%d small components dropped", n_spur, n_merge, n_gap, n_join, small)
     crs_s = crs.to_string() if hasattr(crs, "to_string") else str(crs)
     D = nx.MultiDiGraph(crs=crs_s, simplified=True, source="segmentation")
     ids = {n: i for i, n in enumerate(G.nodes)}

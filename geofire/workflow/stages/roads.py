@@ -61,7 +61,9 @@ class GraphCleanup(Section):
 
     spur_m: float = Field(6.0, ge=0, description="Prune dangling skeleton branches shorter than this")
     gap_m: float = Field(15.0, ge=0, description="Bridge gaps between collinear dead ends closer than this")
-    gap_angle_deg: float = Field(30.0, ge=0, le=90, description="Max misalignment of a bridged gap")
+    gap_angle_deg: float = Field(30.0, ge=0, le=90, description="Max misalignment of a bridged gap or join")
+    join_m: float = Field(15.0, ge=0, description="Join a dead end to the road it points at (T-junction gap) "
+                          "closer than this")
     merge_m: float = Field(3.0, ge=0, description="Merge junction nodes closer than this")
     min_component_m: float = Field(20.0, ge=0, description="Drop road pieces shorter than this in total")
     simplify_m: float = Field(1.0, ge=0, description="Douglas-Peucker tolerance")
@@ -192,8 +194,9 @@ def run_road_graph(ctx: StepContext) -> dict[str, Path]:
 
     cfg = _cfg(ctx)
     g = cfg.graph
-    gp = GraphParams(spur_m=g.spur_m, gap_m=g.gap_m, gap_angle_deg=g.gap_angle_deg, merge_m=g.merge_m,
-                     min_component_m=g.min_component_m, simplify_m=g.simplify_m, min_blob_px=g.min_blob_px)
+    gp = GraphParams(spur_m=g.spur_m, gap_m=g.gap_m, gap_angle_deg=g.gap_angle_deg, join_m=g.join_m,
+                     merge_m=g.merge_m, min_component_m=g.min_component_m, simplify_m=g.simplify_m,
+                     min_blob_px=g.min_blob_px)
     c = cfg.condition
     cp = ConditionParams(buffer_m=c.buffer_m, poor_median=c.poor_median, poor_p80=c.poor_p80,
                          drive_factor_poor=c.drive_factor_poor, walk_speed_mps=c.walk_speed_mps,
