@@ -62,13 +62,16 @@ def train_uav(out_dir: str | Path, *, minutes: float | None, epochs: int = 60, s
     )
 
 
-def evaluate(model: str, demo_dir: str | Path) -> dict[str, Any]:
+def evaluate(model: str, demo_dir: str | Path, *, threshold: float = 0.5, graph: dict[str, float] | None = None,
+             tta: bool = False) -> dict[str, Any]:
     from geofire.roads.evaluate import evaluate_ortho
+    from geofire.roads.skeleton import GraphParams
     from geofire.synth.demo import generate_demo
 
     d = generate_demo(Path(demo_dir), seed=DEMO_SEED)
-    return {"model": str(model), "demo": evaluate_ortho(d["uav_ortho"], d["uav_road_mask"], d["uav_road_lines"],
-                                                        model=model)}
+    res = evaluate_ortho(d["uav_ortho"], d["uav_road_mask"], d["uav_road_lines"], model=model, tta=tta,
+                         threshold=threshold, graph_params=GraphParams(**(graph or {})))
+    return {"model": str(model), "threshold": threshold, "graph": graph or {}, "tta": tta, "demo": res}
 
 
 def main() -> int:
@@ -84,12 +87,16 @@ def main() -> int:
     ap.add_argument("--world-seeds", default="1-10", help="world seeds of the training windows, e.g. 1-30")
     ap.add_argument("--layout-seed", type=int, default=0, help="seed of the window placement")
     ap.add_argument("--evaluate", nargs="*", default=None, metavar="MODEL", help="only score these checkpoints")
+    ap.add_argument("--threshold", type=float, default=0.5, help="with --evaluate: probability threshold")
+    ap.add_argument("--graph", default="{}", help='with --evaluate: graph cleanup settings, e.g. \'{"join_m": 30}\'')
+    ap.add_argument("--tta", action="store_true", help="with --evaluate: 8-fold test-time augmentation")
     ap.add_argument("--demo-dir", default=str(Path(tempfile.gettempdir()) / "geofire_demo"))
     args = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     if args.evaluate is not None:
         for m in args.evaluate or ["bundled-uav"]:
-            print(json.dumps(evaluate(m, args.demo_dir), default=float, indent=1), flush=True)
+            print(json.dumps(evaluate(m, args.demo_dir, threshold=args.threshold, graph=json.loads(args.graph),
+                                      tta=args.tta), default=float, indent=1), flush=True)
         return 0
     t = time.time()
     a, b = (int(x) for x in args.world_seeds.split("-"))

@@ -2,9 +2,16 @@
 on *tuning* windows of the demo generator, never on the demo ortho (docs/roads.md, "Bundled
 UAV model").
 
-Tuning windows: 4 windows of 800 m (1600^2 px) of world seed 6000, outside the demo footprint,
-two with a village of their own (:mod:`geofire.synth.uav_windows`; the training used seeds
-1-10 and selected the model on seed 5000). Score: mean APLS against the windows' centrelines.
+Tuning windows: 8 windows of 800 m (1600^2 px) of world seed 6000, outside the demo footprint,
+every other one with a village of its own (:mod:`geofire.synth.uav_windows`; the training used
+seeds 1-30 and selected the model on seed 5000). Score: mean APLS against the windows'
+centrelines.
+
+Choice (parsimony): among the settings within ``TOLERANCE`` of the best mean APLS, the one that
+invents the least road (smallest ``gap_m + join_m``), then the highest threshold, then the best
+APLS. The plain best mean was tried first on the stage-1 model: long bridges at a low threshold
+(0.3, gap 90 m, join 30 m) joined false positives in the demo's village, so a setting on the flat
+top of the landscape that bridges less is preferred.
 
     python benchmarks/tune_road_graph.py --model bundled-uav
 """
@@ -19,13 +26,15 @@ from typing import Any
 
 import numpy as np
 
-TUNE_SEED, TUNE_SIZE, TUNE_N = 6000, 800.0, 4
-THRESHOLDS = (0.2, 0.3, 0.4, 0.5)
-GAP_M = (15.0, 30.0, 45.0, 60.0, 90.0)
-GAP_ANGLE_DEG = (30.0, 45.0, 60.0)
-JOIN_M = (0.0, 15.0, 30.0, 45.0)
-# a first search on the stage-1 model also tried min_component_m 20/50/80 (no effect, < 0.001)
-# and spur_m 6/12 (12 always worse by 0.02-0.1): both stay at their defaults
+TUNE_SEED, TUNE_SIZE, TUNE_N = 6000, 800.0, 8
+TOLERANCE = 0.01
+THRESHOLDS = (0.3, 0.4, 0.5)
+GAP_M = (15.0, 30.0, 60.0)
+GAP_ANGLE_DEG = (30.0, 45.0)
+JOIN_M = (15.0, 30.0, 45.0)
+MIN_COMPONENT_M = (20.0, 40.0, 60.0)
+# earlier searches on the stage-1 model: spur_m 12 was always worse than 6 (by 0.02-0.1), gap
+# 90 m and angle 60 deg no better than 60 m / 45 deg, join 0 always worse than 15-30 m
 
 
 def tuning_windows() -> list[tuple[int, float, float]]:
@@ -68,16 +77,19 @@ def main() -> int:
     t0 = time.time()
     wins = probabilities(args.model)
     rows = []
-    for thr, gap, ang, join in itertools.product(THRESHOLDS, GAP_M, GAP_ANGLE_DEG, JOIN_M):
-        prm = GraphParams(gap_m=gap, gap_angle_deg=ang, join_m=join)
-        rows.append({"threshold": thr, "gap_m": gap, "gap_angle_deg": ang, "join_m": join,
+    for thr, gap, ang, join, mc in itertools.product(THRESHOLDS, GAP_M, GAP_ANGLE_DEG, JOIN_M, MIN_COMPONENT_M):
+        prm = GraphParams(gap_m=gap, gap_angle_deg=ang, join_m=join, min_component_m=mc)
+        rows.append({"threshold": thr, "gap_m": gap, "gap_angle_deg": ang, "join_m": join, "min_component_m": mc,
                      "apls": round(score(wins, thr, prm), 4)})
         print(json.dumps(rows[-1]), flush=True)
     rows.sort(key=lambda r: -r["apls"])
+    top = [r for r in rows if r["apls"] >= rows[0]["apls"] - TOLERANCE]
+    chosen = min(top, key=lambda r: (r["gap_m"] + r["join_m"], -r["threshold"], -r["apls"]))
     dflt = GraphParams()
-    default = next(r for r in rows if r["threshold"] == 0.5 and r["gap_m"] == dflt.gap_m
-                   and r["gap_angle_deg"] == dflt.gap_angle_deg and r["join_m"] == dflt.join_m)
-    print(json.dumps({"model": args.model, "best": rows[0], "defaults": default, "top5": rows[:5],
+    default = next((r for r in rows if r["threshold"] == 0.5 and r["gap_m"] == dflt.gap_m
+                    and r["gap_angle_deg"] == dflt.gap_angle_deg and r["join_m"] == dflt.join_m
+                    and r["min_component_m"] == dflt.min_component_m), None)
+    print(json.dumps({"model": args.model, "chosen": chosen, "best": rows[0], "defaults": default, "top5": rows[:5],
                       "minutes": round((time.time() - t0) / 60, 1)}, indent=1))
     return 0
 

@@ -101,7 +101,7 @@ def evaluate_scenes(predictor: Any, *, n: int = 12, size: int = 384, seed: int =
 
 def evaluate_ortho(ortho: str | os.PathLike[str], truth_mask: str | os.PathLike[str],
                    truth_lines: str | os.PathLike[str], *, model: str = "bundled", tta: bool = False,
-                   graph_params: Any = None, threads: int | None = 2) -> dict[str, Any]:
+                   threshold: float = 0.5, graph_params: Any = None, threads: int | None = 2) -> dict[str, Any]:
     """Segment ``ortho`` as the workflow does and score the mask against ``truth_mask`` (nonzero
     = road, on the ortho's grid) and the graph against ``truth_lines``. Lines with ``surface``
     and ``width_m`` attributes also give the recall of paved and unpaved carriageway pixels."""
@@ -123,7 +123,7 @@ def evaluate_ortho(ortho: str | os.PathLike[str], truth_mask: str | os.PathLike[
     with tempfile.TemporaryDirectory() as tmp:
         t = time.time()
         out = segment_ortho(ortho, Path(tmp) / "p.tif", Path(tmp) / "m.tif", model=model, tta=tta, device="cpu",
-                            threads=threads)
+                            threads=threads, threshold=threshold)
         res["seconds"] = time.time() - t
         with rasterio.open(out["road_mask"]) as ds:
             pm = ds.read(1) == 1
