@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 
 TUNE_SEED, TUNE_SIZE, TUNE_N = 6000, 800.0, 8
+#: held-out test windows (``--test``): scored once, with the chosen setting, after the choice
+TEST_SEED = 7000
 TOLERANCE = 0.01
 THRESHOLDS = (0.3, 0.4, 0.5)
 GAP_M = (15.0, 30.0, 60.0)
@@ -37,22 +39,23 @@ MIN_COMPONENT_M = (20.0, 40.0, 60.0)
 # 90 m and angle 60 deg no better than 60 m / 45 deg, join 0 always worse than 15-30 m
 
 
-def tuning_windows() -> list[tuple[int, float, float]]:
+def tuning_windows(world_seed: int = TUNE_SEED, layout_seed: int = 2) -> list[tuple[int, float, float]]:
     from geofire.synth.uav_windows import landmarks, sample_windows
 
-    return sample_windows(TUNE_N, [TUNE_SEED], TUNE_SIZE, seed=2, near=landmarks())
+    return sample_windows(TUNE_N, [world_seed], TUNE_SIZE, seed=layout_seed, near=landmarks())
 
 
-def probabilities(model: str) -> list[tuple[np.ndarray, Any, Any]]:
+def probabilities(model: str, tta: bool = False, windows: list[tuple[int, float, float]] | None = None
+                  ) -> list[tuple[np.ndarray, Any, Any]]:
     """(road probability, grid, truth graph) of every tuning window."""
     from geofire.roads.infer import image_stretch, predict_array
     from geofire.roads.segment import load_predictor
     from geofire.synth.uav_windows import render_window, window_truth
 
-    pred = load_predictor(model, device="cpu", threads=2)
+    pred = load_predictor(model, device="cpu", threads=2, tta=tta)
     bands = [0, 1, 2, 3] if pred.model.in_channels == 4 else [0, 1, 2]
     out = []
-    for i, (seed, u0, v0) in enumerate(tuning_windows()):
+    for i, (seed, u0, v0) in enumerate(windows or tuning_windows()):
         r = render_window(seed, u0, v0, TUNE_SIZE, village=i % 2 == 1)
         grid, truth = window_truth(r)
         p = predict_array(image_stretch(r.image[bands].astype(np.float32)), pred, tile=512, overlap=64)
@@ -73,9 +76,12 @@ def main() -> int:
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", default="bundled-uav")
+    ap.add_argument("--tta", action="store_true", help="8-fold test-time augmentation")
+    ap.add_argument("--test", action="store_true", help=f"then score the chosen setting on 8 held-out windows "
+                    f"of world seed {TEST_SEED}")
     args = ap.parse_args()
     t0 = time.time()
-    wins = probabilities(args.model)
+    wins = probabilities(args.model, tta=args.tta)
     rows = []
     for thr, gap, ang, join, mc in itertools.product(THRESHOLDS, GAP_M, GAP_ANGLE_DEG, JOIN_M, MIN_COMPONENT_M):
         prm = GraphParams(gap_m=gap, gap_angle_deg=ang, join_m=join, min_component_m=mc)
@@ -89,7 +95,13 @@ def main() -> int:
     default = next((r for r in rows if r["threshold"] == 0.5 and r["gap_m"] == dflt.gap_m
                     and r["gap_angle_deg"] == dflt.gap_angle_deg and r["join_m"] == dflt.join_m
                     and r["min_component_m"] == dflt.min_component_m), None)
-    print(json.dumps({"model": args.model, "chosen": chosen, "best": rows[0], "defaults": default, "top5": rows[:5],
+    test = None
+    if args.test:
+        tw = probabilities(args.model, tta=args.tta, windows=tuning_windows(TEST_SEED, 3))
+        test = {"chosen": round(score(tw, chosen["threshold"], GraphParams(
+            **{k: chosen[k] for k in ("gap_m", "gap_angle_deg", "join_m", "min_component_m")})), 4),
+            "defaults": round(score(tw, 0.5, dflt), 4)}
+    print(json.dumps({"model": args.model, "tta": args.tta, "test": test, "chosen": chosen, "best": rows[0], "defaults": default, "top5": rows[:5],
                       "minutes": round((time.time() - t0) / 60, 1)}, indent=1))
     return 0
 

@@ -79,3 +79,21 @@ def test_segmented_demo_ortho(demo, tmp_path):
         truth = ds.read(1) > 0
     pred = p >= 0.5
     assert (pred & truth).sum() / (pred | truth).sum() >= 0.14  # IoU measured 0.177 (v1: 0.075)
+
+
+def test_bundled_uav_model_on_the_demo_ortho(demo):
+    """The bundled UAV model (R, G, B, NIR; trained on generator windows that never overlap the
+    demo footprint, other world seeds) with the demo workflow's own TTA, threshold and graph
+    settings (chosen on tuning windows, not on the demo). Measured: IoU 0.761, APLS 0.750; the
+    issue's target APLS >= 0.8 is met on held-out generator windows but not on this ortho
+    (docs/roads.md), so the floors guard what it does achieve."""
+    from geofire.roads.evaluate import evaluate_ortho
+    from geofire.workflow.loader import load_workflow
+
+    cfg = load_workflow(Path(__file__).resolve().parents[1] / "workflows" / "demo.yaml", check_files=False).roads
+    assert cfg.model == "bundled-uav"
+    r = evaluate_ortho(demo["uav_ortho"], demo["uav_road_mask"], demo["uav_road_lines"], model=cfg.model,
+                       tta=cfg.tta, threshold=cfg.threshold, graph_params=cfg.graph.params())
+    assert r["apls"]["apls"] >= 0.70, r       # measured 0.750
+    assert r["pixels"]["iou"] >= 0.72, r      # measured 0.761
+    assert r["recall_unpaved"] >= 0.85, r     # measured 0.910: the overgrown tracks are found

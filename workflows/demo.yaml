@@ -28,9 +28,13 @@ satellite:
 roads:
   ortho: ../data/demo/uav/uav_ortho.tif
   bands: [red, green, blue, nir]
-  model: bundled                       # the CPU-lite D-LinkNet in geofire/roads/weights/ (weak on this
-                                       # ortho: IoU 0.18; the road vectors carry the network, docs/roads.md)
+  model: bundled-uav                   # CPU-lite D-LinkNet for R, G, B, NIR UAV orthos, trained on generator
+                                       # windows outside this footprint (docs/roads.md, "Bundled UAV model")
   ndvi_source: uav                     # road condition from the UAV's NIR/red
+  tta: true                            # 8-fold flips/rotations (18 s here): better on the tuning windows
+  graph:                               # chosen for this model on tuning windows, never on this ortho
+    gap_angle_deg: 45                  #   (benchmarks/tune_road_graph.py --tta)
+    join_m: 45
   vectors:
     path: ../data/demo/roads.geojson   # vector roads win where both exist
 

@@ -71,6 +71,14 @@ class GraphCleanup(Section):
     merge_tolerance_m: float = Field(
         8.0, gt=0, description="A segmented road within this distance of a vector road is the same road (vector wins)")
 
+    def params(self) -> Any:
+        """These settings as :class:`geofire.roads.skeleton.GraphParams`."""
+        from geofire.roads.skeleton import GraphParams
+
+        return GraphParams(spur_m=self.spur_m, gap_m=self.gap_m, gap_angle_deg=self.gap_angle_deg,
+                           join_m=self.join_m, merge_m=self.merge_m, min_component_m=self.min_component_m,
+                           simplify_m=self.simplify_m, min_blob_px=self.min_blob_px)
+
 
 class Config(Section):
     """The `roads` section of a workflow."""
@@ -190,13 +198,10 @@ def run_road_graph(ctx: StepContext) -> dict[str, Path]:
     from geofire.grid import atomic_output
     from geofire.roads.condition import ConditionParams
     from geofire.roads.pipeline import VectorOptions, build_road_graph
-    from geofire.roads.skeleton import GraphParams
 
     cfg = _cfg(ctx)
     g = cfg.graph
-    gp = GraphParams(spur_m=g.spur_m, gap_m=g.gap_m, gap_angle_deg=g.gap_angle_deg, join_m=g.join_m,
-                     merge_m=g.merge_m, min_component_m=g.min_component_m, simplify_m=g.simplify_m,
-                     min_blob_px=g.min_blob_px)
+    gp = g.params()
     c = cfg.condition
     cp = ConditionParams(buffer_m=c.buffer_m, poor_median=c.poor_median, poor_p80=c.poor_p80,
                          drive_factor_poor=c.drive_factor_poor, walk_speed_mps=c.walk_speed_mps,
