@@ -34,6 +34,8 @@ SCENE_W, SCENE_H = 4500.0, 5160.0
 AOI_LONLAT = (106.38, 29.82, 106.42, 29.86)
 #: UAV orthomosaic footprint (local u, v of the SW corner; 1 km x 1 km).
 UAV_U0, UAV_V0, UAV_SIZE = 2520.0, 1960.0, 1000.0
+#: the demo's UAV footprint (u0, v0, size) in local metres
+UAV_FOOTPRINT = (UAV_U0, UAV_V0, UAV_SIZE)
 BASE_RES = 5.0
 
 SENSING_TIME = datetime(2022, 8, 24, 3, 35, 41, tzinfo=UTC)
@@ -78,7 +80,7 @@ def scene_grid(res: float) -> GeoGrid:
 def uav_grid(res: float = 0.5, footprint: tuple[float, float, float] | None = None) -> GeoGrid:
     """Grid of a UAV ortho over ``footprint`` = (u0, v0, size) in local metres (default: the
     demo's 1 km footprint)."""
-    u0, v0, size = footprint or (UAV_U0, UAV_V0, UAV_SIZE)
+    u0, v0, size = footprint or UAV_FOOTPRINT
     x0, y0 = SCENE_X0 + u0, SCENE_Y0 + v0
     return GeoGrid.from_bounds((x0, y0, x0 + size, y0 + size), res, CRS_UTM, snap=False)
 

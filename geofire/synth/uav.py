@@ -55,7 +55,7 @@ class UAVResult:
     road_mask: np.ndarray      # uint8 (H, W): 1 road
     lines: list[dict[str, Any]]  # clipped centrelines (local coords) with attributes
     n_buildings: int
-    footprint: tuple[float, float, float] = (S.UAV_U0, S.UAV_V0, S.UAV_SIZE)  # (u0, v0, size) local m
+    footprint: tuple[float, float, float] = S.UAV_FOOTPRINT  # (u0, v0, size) local m
 
 
 def _c(name: str) -> np.ndarray:
@@ -162,7 +162,7 @@ def render(world: S.World, sun_az: float, sun_el: float,
            footprint: tuple[float, float, float] | None = None) -> UAVResult:
     """Render the ortho over ``footprint`` = (u0, v0, size) in local metres (default: the
     demo's UAV footprint)."""
-    fp = footprint or (S.UAV_U0, S.UAV_V0, S.UAV_SIZE)
+    fp = footprint or S.UAV_FOOTPRINT
     grid = S.uav_grid(RES, fp)
     H, W = grid.shape
     rng = np.random.default_rng(np.random.SeedSequence([world.seed, 0x0A5]))

@@ -25,7 +25,7 @@ from geofire.synth import scene as S
 log = logging.getLogger(__name__)
 
 #: The demo's UAV footprint (u0, v0, size) in local metres: never used for training.
-DEMO_FOOTPRINT = (S.UAV_U0, S.UAV_V0, S.UAV_SIZE)
+DEMO_FOOTPRINT = S.UAV_FOOTPRINT
 
 
 def _xy(p: np.ndarray) -> tuple[float, float]:
