@@ -446,13 +446,12 @@ def _join_dead_ends(G: nx.MultiGraph, join_m: float, angle_deg: float) -> int:
         cut = [0.0]
         ends_at: list[Any] = [u]
         for s_at, n, p in sorted(todo, key=lambda t: t[0]):
-            if s_at <= 1e-6 or s_at >= line.length - 1e-6:  # meets the road at its node
-                t = u if s_at <= 1e-6 else v
-                G.add_edge(n, t, coords=np.vstack([p, [G.nodes[t]["x"], G.nodes[t]["y"]]]), bridged=True)
-                continue
-            if s_at - cut[-1] < 1e-6 and len(cut) > 1:  # a second road meeting the same point
-                t = ends_at[-1]
-                G.add_edge(n, t, coords=np.vstack([p, [G.nodes[t]["x"], G.nodes[t]["y"]]]), bridged=True)
+            # meets the road at one of its nodes, or where an earlier join already put one
+            at_node = (u if s_at <= 1e-6 else v if s_at >= line.length - 1e-6
+                       else ends_at[-1] if len(cut) > 1 and s_at - cut[-1] < 1e-6 else None)
+            if at_node is not None:
+                G.add_edge(n, at_node, coords=np.vstack([p, [G.nodes[at_node]["x"], G.nodes[at_node]["y"]]]),
+                           bridged=True)
                 continue
             new = ("join", n)
             q = line.interpolate(s_at)
