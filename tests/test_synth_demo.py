@@ -237,14 +237,14 @@ def test_safe_reflectance_matches_truth(demo, stamp):
 def test_cli(demo, tmp_path, capsys):
     import shutil
 
-    from geofire.synth.demo import main
+    from geofire.cli import main
 
     out = tmp_path / "cli"
     shutil.copytree(demo["truth"].parent, out)
-    assert main([str(out)]) == 0                      # up to date: reused
+    assert main(["synth", "demo", "--out", str(out)]) == 0   # up to date: reused
     printed = capsys.readouterr().out
     assert "uav_ortho" in printed and str(out) in printed
     bad = tmp_path / "file.txt"
     bad.write_text("x")
-    assert main([str(bad)]) == 2
+    assert main(["synth", "demo", "--out", str(bad)]) == 2
     assert "not a folder" in capsys.readouterr().err

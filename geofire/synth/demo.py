@@ -1,4 +1,4 @@
-"""The deterministic synthetic demo scenario (issue 2, part 6).
+"""The deterministic synthetic demo scenario.
 
 ``generate_demo(out_dir)`` writes, for a ~4 km x 4.4 km AOI on Jinyun Mountain (Beibei,
 Chongqing; the case study of Liu & Sziranyi), in EPSG:32648:
@@ -27,18 +27,16 @@ built in a temporary sibling folder and renamed into place, so ``out_dir`` is ne
 written. Everything is labelled synthetic (raster tags ``SYNTHETIC=true``, GeoJSON property
 ``synthetic: true``, ``generation.json``).
 
-Run: ``python -m geofire.synth.demo OUT_DIR [--seed N] [--force]``.
+Run: ``geofire synth demo --out DIR [--seed N] [--force]``.
 """
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import logging
 import os
 import shutil
-import sys
 import tempfile
 import time
 from collections.abc import Iterator, Sequence
@@ -372,24 +370,3 @@ def _generate_into(root: Path, seed: int) -> dict[str, Any]:
     out["truth"] = root / STAMP
     return doc
 
-
-def main(argv: Sequence[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m geofire.synth.demo",
-                                 description="Generate the synthetic geofire demo scenario (deterministic).")
-    ap.add_argument("out_dir", type=Path, help="output folder (e.g. data/demo)")
-    ap.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"random seed (default {DEFAULT_SEED})")
-    ap.add_argument("--force", action="store_true", help="regenerate even if an up-to-date generation exists")
-    args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(message)s")
-    try:
-        paths = generate_demo(args.out_dir, seed=args.seed, force=args.force)
-    except InputDataError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    for k, p in paths.items():
-        print(f"{k:18s} {p}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
