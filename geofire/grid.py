@@ -1,6 +1,6 @@
 """GeoGrid and raster helpers: the one place that knows about affine transforms.
 
-Conventions (see DESIGN.md): pixel -> map uses pixel *centres*,
+Conventions (see docs/architecture.md): pixel -> map uses pixel *centres*,
 ``transform * (col + 0.5, row + 0.5)``; arrays are indexed ``[row, col]``; rasters of time are
 float32 minutes with NaN = never.
 """

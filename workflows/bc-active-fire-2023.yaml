@@ -1,4 +1,4 @@
-# Real-data check of the active-fire detectors (issue 3): a Sentinel-2 L1C subset over an active
+# Real-data check of the active-fire detectors: a Sentinel-2 L1C subset over an active
 # flaming front in north-east British Columbia, 2023-05-14, with only bands B9, B11, B12
 # (bcgov/wps-research, Apache-2.0; contains modified Copernicus Sentinel data 2023).
 # Sentinel Hub (needs B02/B03) and Hu et al. (needs B04) are skipped with a message; TAI (Liu et

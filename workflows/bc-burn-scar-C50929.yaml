@@ -1,4 +1,4 @@
-# Real-data check of the burned-area mask (issue 3): a cloud-free post-fire Sentinel-2 composite
+# Real-data check of the burned-area mask: a cloud-free post-fire Sentinel-2 composite
 # (B12, B11, B9, ENVI, BC Albers) of BC Wildfire Service fire C50929, scored against the official
 # BCWS fire perimeter (bcgov/wps-research, Apache-2.0; contains modified Copernicus Sentinel data).
 # Burned = NBR2 < 0 (literature break, see docs/satellite.md), MMU 1 ha; not tuned on this scene.

@@ -1,4 +1,4 @@
-# Real-data escape routes (issue 6): Nymboida / Mann River, New South Wales, September 2019.
+# Real-data escape routes: Nymboida / Mann River, New South Wales, September 2019.
 # Roads: the Copernicus EMS rapid-mapping road network of EMSR408 AOI05 (transportationL,
 #   (c) European Union, Copernicus Emergency Management Service).
 # Fire: the real NASA FIRMS MODIS C6 hotspots of 9-12 Sep 2019 in AOI05 drive the fire-spread

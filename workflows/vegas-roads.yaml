@@ -1,4 +1,4 @@
-# Real-data check of the road stage (issue 5): the SpaceNet 3 Las Vegas tile AOI_2_Vegas_img0
+# Real-data check of the road stage: the SpaceNet 3 Las Vegas tile AOI_2_Vegas_img0
 # (WorldView-3 RGB pan-sharpened, ~0.3 m, EPSG:4326; SpaceNet data CC BY-SA 4.0, via CosmiQ/apls)
 # -> road probability and mask (bundled CPU-lite D-LinkNet) -> skeleton -> road graph.
 # Its ground-truth centrelines (tests/data/roads/vegas/AOI_2_Vegas_img0.geojson) are NOT an input:

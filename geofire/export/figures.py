@@ -1,8 +1,8 @@
 """Map-figure helpers for quicklooks (matplotlib, Agg backend): any stage may use them.
 
 A geofire map figure has a title, a scale bar, a north arrow, a legend and a label saying
-whether its inputs were synthetic or real (DESIGN.md: synthetic inputs are labelled as such on
-every output). Typical use::
+whether its inputs were synthetic or real (docs/architecture.md: synthetic inputs are labelled
+as such on every output). Typical use::
 
     from geofire.export import figures as F
 

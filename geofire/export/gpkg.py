@@ -2,10 +2,10 @@
 
 Layers come from the stages' GeoPackages (``work/fire.gpkg``, ``work/road_graph.gpkg``,
 ``work/fire_spread.gpkg``, ``work/routing.gpkg``); whatever exists is copied, under the layer
-names of DESIGN.md. A few fields are added so the styles and QGIS's Temporal Controller work
-on any stage output: ``observed_at`` on ``active_fire`` (from ``fire_summary.json``),
-``minutes`` on ``fire_isochrones`` (from ``valid_at``), ``eta_label`` on ``routes``. ISO 8601
-text columns of times become real DateTime fields.
+names of docs/architecture.md. A few fields are added so the styles and QGIS's Temporal
+Controller work on any stage output: ``observed_at`` on ``active_fire`` (from
+``fire_summary.json``), ``minutes`` on ``fire_isochrones`` (from ``valid_at``), ``eta_label`` on
+``routes``. ISO 8601 text columns of times become real DateTime fields.
 
 Styles go into the ``layer_styles`` table exactly as QGIS itself writes it (OGR GeoPackage
 provider, ``QgsOgrProviderUtils::saveStyle``): one row per layer with ``f_table_name``,

@@ -441,7 +441,7 @@ def train(
     return TrainResult(best_p, last_p, state["history"], state["best"])
 
 
-# ---- CLI glue (the lead wires `geofire roads train` to these) ---------------------------------
+# ---- CLI glue (`geofire roads train`, registered in geofire/roads/cli.py, calls these) --------
 
 
 def add_train_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
@@ -511,7 +511,7 @@ def main_train(args: argparse.Namespace) -> int:
 
 # ---- the recipe of the bundled weights -------------------------------------------------------
 
-#: SpaceNet 3 Vegas tile (``../shared/data/aerial/spacenet3-vegas``): the columns from
+#: SpaceNet 3 Vegas tile (``tests/data/roads/vegas/``, from CosmiQ/apls): the columns from
 #: ``VEGAS_HOLDOUT_COL0`` on (the right 30 %) are never trained on; they are the held-out real
 #: test pixels reported in docs/roads.md.
 VEGAS_HOLDOUT_COL0 = 910

@@ -2,7 +2,7 @@
 
 The routing kernels (:mod:`geofire.routing.kernels`) work on this view; it keeps, for every
 CSR slot (one directed edge), the index of the original edge so results map back to the
-``nx.MultiDiGraph`` (osmnx conventions, DESIGN.md) with their geometries and attributes.
+``nx.MultiDiGraph`` (osmnx conventions, docs/architecture.md) with their geometries and attributes.
 """
 
 from __future__ import annotations

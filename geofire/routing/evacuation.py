@@ -1,12 +1,12 @@
 """Time-dependent escape routes on the road graph: earliest arrival ahead of the fire.
 
-Model (DESIGN.md, "edge cost = travel time(length, condition); edge closes at fire arrival -
-safety margin"):
+Model (docs/architecture.md, "edge cost = travel time(length, condition); edge closes at fire
+arrival - safety margin"):
 
 * the travel time of an edge is ``length / speed`` with the speed of the travel mode for the
   edge's condition (:class:`TravelModel`);
 * an edge closes at the earliest fire arrival sampled densely along its geometry
-  (:func:`geofire.routing.fire.slot_closing_times`, from the chosen ensemble quantile raster);
+  (:func:`geofire.routing.fire_arrival.slot_closing_times`, from the chosen ensemble quantile raster);
 * an edge may be used only if the traveller leaves it early enough:
   ``t_exit + safety_margin <= closes_at``.
 
@@ -37,7 +37,7 @@ import numpy as np
 from geofire.errors import ConfigError, InputDataError
 from geofire.grid import GeoGrid
 from geofire.routing.csr import CSRGraph
-from geofire.routing.fire import (
+from geofire.routing.fire_arrival import (
     closing_time,
     fire_front_distance,
     point_arrival_s,

@@ -7,8 +7,8 @@ All kernels work on plain arrays so they can be compiled once and reused for eve
 * ``tt`` (m): travel time of each slot in seconds (or any non-negative cost).
 * ``closes`` (m): the time a slot closes (fire arrival on it), ``inf`` = never (an empty array:
   no fire, the checks are skipped). A slot may be
-  used only if ``t_exit + margin <= closes`` (DESIGN.md: "edge closes at fire arrival - safety
-  margin").
+  used only if ``t_exit + margin <= closes`` (docs/architecture.md: "edge closes at fire arrival -
+  safety margin").
 * "virtual" nodes ``n .. n+nv-1`` stand for points snapped onto the middle of an edge (start
   points, shelters). They are joined to the real graph by a small list of *extra* edges
   (``ex_src``, ``ex_dst``, ``ex_tt``, ``ex_closes``), sorted by ``ex_src``; the CSR itself is
