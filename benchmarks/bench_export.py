@@ -35,7 +35,7 @@ def cases(quick: bool) -> list[dict[str, Any]]:
     from geofire.export.gpkg import write_styled_gpkg
     from geofire.export.run import ExportOptions, export_run
     from geofire.export.styles import vector_style
-    from geofire.export.testing import REFERENCE_TIME, make_fixture_run
+    from geofire.testing.run_folder import REFERENCE_TIME, make_fixture_run
 
     rows = []
     n = 2_000 if quick else 20_000

@@ -57,7 +57,7 @@ def make_scene(folder: Path, size: int, seed: int = 0) -> Path:
     from affine import Affine
 
     from geofire.sentinel2.bands import BY_NAME, L2A_BANDS
-    from geofire.sentinel2.testing import SPECTRA
+    from geofire.testing.sentinel2 import SPECTRA
 
     folder.mkdir(parents=True, exist_ok=True)
     origin = Affine(10, 0, 600000, 0, -10, 3500000)

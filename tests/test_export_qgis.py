@@ -20,7 +20,7 @@ import pyogrio
 import pytest
 
 from geofire.export.run import ExportOptions, export_run
-from geofire.export.testing import REFERENCE_TIME, make_fixture_run
+from geofire.testing.run_folder import REFERENCE_TIME, make_fixture_run
 
 pytestmark = [pytest.mark.qgis, pytest.mark.slow]
 

@@ -13,7 +13,7 @@ from geofire.export import figures as F
 from geofire.export.gpkg import collect_vectors, prepare_layers
 from geofire.export.quicklooks import _position, draw_all
 from geofire.export.run import find_rasters
-from geofire.export.testing import REFERENCE_TIME, make_fixture_run
+from geofire.testing.run_folder import REFERENCE_TIME, make_fixture_run
 
 
 @pytest.mark.parametrize("span,expected", [(3200, 500), (10, 2), (1000, 200), (7.3e4, 1e4), (0.9, 0.1)])

@@ -17,7 +17,7 @@ from geofire.export.cog import COG_MEDIA_TYPE
 from geofire.export.geojson import validate_geojson
 from geofire.export.run import ExportOptions, export_run
 from geofire.export.stac import catalog_run_folder
-from geofire.export.testing import REFERENCE_TIME, make_fixture_run
+from geofire.testing.run_folder import REFERENCE_TIME, make_fixture_run
 
 DESIGN_LAYERS = ["active_fire", "burned_area", "smoke", "fire_source", "fire_isochrones", "road_edges",
                  "road_nodes", "routes", "shelters"]

@@ -9,7 +9,7 @@ import pystac
 import pytest
 from pydantic import ValidationError
 
-from geofire.export.testing import make_fixture_run
+from geofire.testing.run_folder import make_fixture_run
 from geofire.workflow import runner
 from geofire.workflow.base import Step
 from geofire.workflow.stages import export as export_stage

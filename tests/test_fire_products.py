@@ -17,8 +17,8 @@ from geofire.fire import burned, smoke
 from geofire.fire.clusters import fire_clusters
 from geofire.fire.polygons import mask_to_polygons
 from geofire.grid import GeoGrid
-from geofire.sentinel2.testing import SPECTRA, scl_native, synthetic_scene, to_native
 from geofire.synth.safe import reflectance_to_dn, write_safe
+from geofire.testing.sentinel2 import SPECTRA, scl_native, synthetic_scene, to_native
 
 CRS = "EPSG:32648"
 GRID = GeoGrid(50, 40, Affine(10, 0, 700000, 0, -10, 3400000), CRS)

@@ -11,6 +11,7 @@ Modules (import what you need; nothing heavy is imported here):
 * :mod:`geofire.export.figures` -- map axes, scale bar, north arrow, legend, input label;
 * :mod:`geofire.export.quicklooks` -- the paper's figures and the fire/route GIF;
 * :mod:`geofire.export.stac` -- the STAC static catalog;
-* :mod:`geofire.export.run` -- ``export_run``: everything above for one run folder;
-* :mod:`geofire.export.testing` -- a realistic fixture run folder built in code.
+* :mod:`geofire.export.run` -- ``export_run``: everything above for one run folder.
+
+A fixture run folder to export in tests: :func:`geofire.testing.make_fixture_run`.
 """

@@ -25,6 +25,14 @@ typical spectra, not copied from one sample:
 - smoke: a fine-particle aerosol layer, bright in the blue, with optical depth falling with
   wavelength as lambda^-alpha, Angstrom exponent alpha ~1.8 for biomass-burning smoke
   (Eck et al. 1999, doi:10.1029/1999JD900923), so SWIR sees through it.
+
+The ``generic_*`` rows are a second, named variant for the small test scenes of
+:mod:`geofire.testing.sentinel2`: typical values of the ESA Sentinel-2 User Handbook, not tuned
+to the case-study site (Hu et al. 2021 Fig. 3 for the flaming front): green vegetation, a
+charred burn scar, a flaming front, bluish smoke that is transparent in the SWIR, and a bright
+cloud. The detector tests are calibrated on them. ``generic_fire`` B12 is 6.4535, the
+reflectance of a saturated DN (65535) under the 05.10 offset, ``(65535 - 1000) / 10000``:
+any value ``>= 6.0`` in these rows means "saturated".
 """
 
 from __future__ import annotations
@@ -63,12 +71,35 @@ _TABLE: dict[str, tuple[float, ...]] = {
     "burned":  (0.040, 0.040, 0.045, 0.050, 0.060, 0.070, 0.080, 0.090, 0.100, 0.100, 0.003, 0.165, 0.185),
     "cloud":   (0.520, 0.540, 0.560, 0.570, 0.580, 0.590, 0.600, 0.610, 0.610, 0.500, 0.060, 0.420, 0.300),
     "smoke":   (0.300, 0.280, 0.260, 0.240, 0.230, 0.220, 0.210, 0.200, 0.200, 0.190, 0.003, 0.150, 0.100),
+    # generic variant (see module doc)
+    "generic_vegetation": (0.03, 0.035, 0.06, 0.04, 0.10, 0.25, 0.30, 0.33, 0.34, 0.12, 0.005, 0.18, 0.09),
+    "generic_burned": (0.04, 0.045, 0.055, 0.07, 0.09, 0.10, 0.11, 0.12, 0.13, 0.05, 0.005, 0.20, 0.24),
+    "generic_fire":   (0.05, 0.06, 0.07, 0.09, 0.12, 0.15, 0.17, 0.20, 0.25, 0.10, 0.005, 0.80, 6.4535),
+    "generic_smoke":  (0.25, 0.22, 0.17, 0.13, 0.15, 0.25, 0.29, 0.31, 0.32, 0.12, 0.006, 0.17, 0.09),
+    "generic_cloud":  (0.55, 0.60, 0.58, 0.57, 0.58, 0.60, 0.61, 0.62, 0.62, 0.25, 0.08, 0.45, 0.30),
 }
 
 
 def spectrum(name: str) -> np.ndarray:
     """Reflectance of ``name`` (see module doc) for the 13 bands, float32, order :data:`BANDS`."""
     return np.asarray(_TABLE[name], dtype="float32")
+
+
+def reflectance(name: str) -> dict[str, float]:
+    """The table row ``name`` by band, at full (float64) precision.
+
+    Parameters
+    ----------
+    name : str
+        A row of the table (see module doc), e.g. ``"forest"`` or ``"generic_burned"``.
+
+    Returns
+    -------
+    dict of str to float
+        Reflectance (unitless, 0..1; >= 6.0 marks a saturated band) per band name, in the
+        order of :data:`BANDS`.
+    """
+    return dict(zip(BANDS, _TABLE[name], strict=True))
 
 
 def smoke_weight(band: str, alpha: float = 1.8) -> float:

@@ -1,9 +1,9 @@
 """A realistic run folder built in code, for testing the export step (and anything that reads
-a run folder) before, or without, the real stages.
+a run folder) without running the real stages.
 
 :func:`make_fixture_run` writes, with the same writers the stages use (``write_raster``,
 ``geofire.roads.graph_io.write_graph``, :func:`geofire.export.geojson.write_geojson`), the files
-of the brief's table: ``work/fire.gpkg``, ``work/fire_summary.json``, ``work/road_graph.gpkg``,
+of a complete run: ``work/fire.gpkg``, ``work/fire_summary.json``, ``work/road_graph.gpkg``,
 ``work/fire_spread.gpkg``, ``work/routing.gpkg``, ``routes.geojson``, ``work/s2_stack.tif``
 and ``rasters/*.tif``, on a 10 m UTM 48N grid at the paper's case-study site (Jinyun Mountain,
 Chongqing). The fire is an analytic wind-driven spread from one source (rate of spread
@@ -23,15 +23,36 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["FixtureRun", "make_fixture_run", "FIXTURE_CRS"]
+__all__ = ["FIXTURE_CRS", "REFERENCE_TIME", "FixtureRun", "make_fixture_run"]
 
+#: CRS of every layer of the fixture run (UTM zone 48N, metres).
 FIXTURE_CRS = "EPSG:32648"
+#: The run's reference time (UTC): the fire arrival, isochrones and routes count from it.
 REFERENCE_TIME = datetime(2022, 8, 24, 6, 0, tzinfo=UTC)
 
 
 @dataclass
 class FixtureRun:
-    """What :func:`make_fixture_run` wrote (paths) and what the layers should contain."""
+    """What :func:`make_fixture_run` wrote (paths) and what the layers should contain.
+
+    Attributes
+    ----------
+    run_dir : Path
+        The run folder.
+    name : str
+        Workflow name written to ``manifest.json``.
+    reference_time : datetime
+        The run's reference time (UTC), :data:`REFERENCE_TIME`.
+    crs : str
+        CRS of every layer, :data:`FIXTURE_CRS`.
+    inputs : dict of str to Path
+        Each file written, by the key the stages give it (``"s2_stack"``, ``"fire_vectors"``,
+        ``"road_graph"``, one per raster stem, ...).
+    counts : dict of str to int
+        Feature count per vector layer, plus ``road_nodes`` and ``road_edges``.
+    isochrone_minutes : list of float
+        Minutes after the reference time of the fire isochrones, in layer order.
+    """
 
     run_dir: Path
     name: str
@@ -71,7 +92,27 @@ def _mask_polygons(mask: np.ndarray, grid: Any) -> Any:
 
 def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 320,
                      resolution: float = 10.0, seed: int = 7) -> FixtureRun:
-    """Write a complete run folder (every stage's files) into ``run_dir``; see the module doc."""
+    """Write a complete run folder (every stage's files) into ``run_dir``; see the module doc.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        Folder to write; created (with ``work/`` and ``rasters/``) if missing.
+    name : str
+        Workflow name recorded in ``manifest.json``.
+    size : int
+        Width and height of the raster grid in pixels.
+    resolution : float
+        Pixel size in metres.
+    seed : int
+        Seed of the random jitter (NDVI, road lattice, band noise); the same seed writes the
+        same layers.
+
+    Returns
+    -------
+    FixtureRun
+        The paths written and the feature counts the layers should have.
+    """
     import geopandas as gpd
     import networkx as nx
     import pandas as pd

@@ -1,10 +1,10 @@
-"""Helpers for tests and examples: small synthetic Sentinel-2 reflectance scenes with known
-fire, smoke, burn scar and cloud pixels, at every band's native resolution, ready for
-:func:`geofire.synth.safe.write_safe`.
+"""Small synthetic Sentinel-2 reflectance scenes with known fire, smoke, burn scar and cloud
+pixels, at every band's native resolution, ready for :func:`geofire.synth.safe.write_safe`.
 
-Spectra are typical top/bottom-of-atmosphere reflectances (ESA Sentinel-2 User Handbook;
-Hu et al. 2021 Fig. 3 for flaming fronts): vegetation, a charred burn scar, a flaming front
-that saturates B12, bluish smoke that is transparent in the SWIR, and a bright cloud.
+Spectra are the ``generic_*`` rows of the one spectra table, :mod:`geofire.synth.spectra`
+(ESA Sentinel-2 User Handbook; Hu et al. 2021 Fig. 3 for flaming fronts): vegetation, a
+charred burn scar, a flaming front that saturates B12, bluish smoke that is transparent in the
+SWIR, and a bright cloud.
 """
 
 from __future__ import annotations
@@ -15,22 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from geofire.sentinel2.bands import BANDS, BY_NAME, L2A_BANDS
+from geofire.synth.spectra import reflectance
 
-__all__ = ["SPECTRA", "SyntheticScene", "synthetic_scene", "to_native"]
+__all__ = ["SCL_OF", "SPECTRA", "SURFACES", "SyntheticScene", "scl_native", "synthetic_scene", "to_native"]
 
-#: Reflectance per band for the surface types of the synthetic scene.
-SPECTRA: dict[str, dict[str, float]] = {
-    "vegetation": dict(B01=0.03, B02=0.035, B03=0.06, B04=0.04, B05=0.10, B06=0.25, B07=0.30, B08=0.33,
-                       B8A=0.34, B09=0.12, B10=0.005, B11=0.18, B12=0.09),
-    "burned": dict(B01=0.04, B02=0.045, B03=0.055, B04=0.07, B05=0.09, B06=0.10, B07=0.11, B08=0.12,
-                   B8A=0.13, B09=0.05, B10=0.005, B11=0.20, B12=0.24),
-    "fire": dict(B01=0.05, B02=0.06, B03=0.07, B04=0.09, B05=0.12, B06=0.15, B07=0.17, B08=0.20,
-                 B8A=0.25, B09=0.10, B10=0.005, B11=0.80, B12=6.4535),  # B12 saturated (DN 65535)
-    "smoke": dict(B01=0.25, B02=0.22, B03=0.17, B04=0.13, B05=0.15, B06=0.25, B07=0.29, B08=0.31,
-                  B8A=0.32, B09=0.12, B10=0.006, B11=0.17, B12=0.09),
-    "cloud": dict(B01=0.55, B02=0.60, B03=0.58, B04=0.57, B05=0.58, B06=0.60, B07=0.61, B08=0.62,
-                  B8A=0.62, B09=0.25, B10=0.08, B11=0.45, B12=0.30),
-}
+#: Surface types of the synthetic scene, in the order they are painted under one another.
+SURFACES: tuple[str, ...] = ("vegetation", "burned", "fire", "smoke", "cloud")
+
+#: Reflectance per band for the surface types of the synthetic scene: the ``generic_*`` rows
+#: of :mod:`geofire.synth.spectra` (B12 of ``fire`` is saturated, DN 65535).
+SPECTRA: dict[str, dict[str, float]] = {k: reflectance(f"generic_{k}") for k in SURFACES}
 
 #: SCL class per surface type (L2A scene classification legend).
 SCL_OF = {"vegetation": 4, "burned": 5, "fire": 1, "smoke": 7, "cloud": 9}
@@ -51,7 +45,29 @@ def synthetic_scene(shape: tuple[int, int] = (120, 120), *, fire: Iterable[tuple
                     cloud: Iterable[tuple[slice, slice]] = (), seed: int = 0, noise: float = 0.002,
                     level: str = "L2A") -> SyntheticScene:
     """A scene of ``shape`` 10 m pixels: vegetation, with the given rectangles of burn scar,
-    fire and cloud and the ``smoke`` boolean mask. Small Gaussian noise (seeded)."""
+    fire and cloud and the ``smoke`` boolean mask. Small Gaussian noise (seeded).
+
+    Parameters
+    ----------
+    shape : tuple of int
+        ``(rows, cols)`` of the 10 m grid.
+    fire, burned, cloud : iterable of (slice, slice)
+        Rectangles (row slice, column slice) of flaming front, burn scar and cloud.
+    smoke : numpy.ndarray of bool, optional
+        Smoke mask of ``shape``.
+    seed : int
+        Seed of the noise.
+    noise : float
+        Standard deviation of the Gaussian noise, in reflectance (saturated pixels get none).
+    level : str
+        ``"L2A"`` (the L2A bands, no B10) or anything else for all 13 bands (L1C).
+
+    Returns
+    -------
+    SyntheticScene
+        The 10 m reflectance per band (float32, at least 0.0001), the surface-type map and the
+        SCL. Painting order: burn scar, smoke, fire, cloud (a later one covers an earlier one).
+    """
     H, W = shape
     kind = np.full(shape, "vegetation", dtype=object)
     for sl in burned:
@@ -81,7 +97,19 @@ def synthetic_scene(shape: tuple[int, int] = (120, 120), *, fire: Iterable[tuple
 
 def to_native(bands: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """10 m arrays -> each band at its native resolution (block mean for reflectance; the
-    maximum for saturated-looking values so saturation survives aggregation)."""
+    maximum for saturated-looking values so saturation survives aggregation).
+
+    Parameters
+    ----------
+    bands : dict of str to numpy.ndarray
+        10 m reflectance per band name (as :attr:`SyntheticScene.bands`).
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Each band at 10, 20 or 60 m (blocks of 1, 2 or 6 pixels; a ragged edge is padded with
+        the edge value). A block with a value ``>= 6.0`` keeps its maximum.
+    """
     out: dict[str, np.ndarray] = {}
     for name, a in bands.items():
         f = BY_NAME[name].resolution_m // 10
@@ -104,5 +132,16 @@ def _aggregate(a: np.ndarray, f: int, *, mode: str = "mean") -> np.ndarray:
 
 
 def scl_native(scl10: np.ndarray) -> np.ndarray:
-    """10 m SCL -> 20 m (centre-ish sample, as a classification must not be averaged)."""
+    """10 m SCL -> 20 m (centre-ish sample, as a classification must not be averaged).
+
+    Parameters
+    ----------
+    scl10 : numpy.ndarray
+        The scene classification at 10 m (uint8 SCL codes).
+
+    Returns
+    -------
+    numpy.ndarray
+        The SCL at 20 m: the pixel at offset (1, 1) of each 2 x 2 block.
+    """
     return _aggregate(scl10, 2, mode="mode")
