@@ -39,7 +39,7 @@ def _heavy(ctx):
 
     from geofire.grid import write_raster
 
-    grid = ctx.aoi.grid(ctx.workflow.resolution_m)
+    grid = ctx.aoi.grid(ctx.settings.resolution_m)
     a = np.random.default_rng(7).random(grid.shape, dtype="float32")
     for s in (2, 4, 8):
         a = ndimage.gaussian_filter(a, s)
@@ -49,10 +49,10 @@ def _heavy(ctx):
 
 
 def install_heavy_steps() -> int:
+    from geofire.stages.contract import Step
     from geofire.workflow import runner
-    from geofire.workflow.base import Step
 
-    runner.ALL_STEPS = [Step("heavy", _heavy)]
+    runner.ALL_STEPS = [Step("heavy", _heavy, may_produce=("*",))]
     return os.getpid()
 
 

@@ -61,7 +61,7 @@ def test_schema_and_info(capsys):
 def test_run_user_error_exit_code_2_without_traceback(tmp_path):
     wf = tmp_path / "w.yaml"
     wf.write_text("name: x\naoi: nothing.geojson\nreference_time: 2022-08-24T06:00:00Z\n")
-    proc = subprocess.run([sys.executable, "-m", "geofire.cli", "run", str(wf), "--out", str(tmp_path / "o")],
+    proc = subprocess.run([sys.executable, "-m", "geofire", "run", str(wf), "--out", str(tmp_path / "o")],
                           capture_output=True, text=True)
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr

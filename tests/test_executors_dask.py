@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from geofire.errors import InputDataError
+from geofire.stages.contract import Step
 from geofire.workflow import executors, runner
-from geofire.workflow.base import Step
 
 TESTS = Path(__file__).resolve().parent
 
@@ -25,9 +25,9 @@ TESTS = Path(__file__).resolve().parent
 def _satellite(ctx):
     from geofire.grid import write_raster
 
-    if ctx.workflow.description == "broken":
-        raise InputDataError(f"{ctx.workflow.name}: scene.tif: cannot read (simulated corrupt scene)")
-    grid = ctx.aoi.grid(ctx.workflow.resolution_m)
+    if ctx.config == "broken":  # the workflow description
+        raise InputDataError(f"{ctx.name}: scene.tif: cannot read (simulated corrupt scene)")
+    grid = ctx.aoi.grid(ctx.settings.resolution_m)
     seed = int(abs(grid.transform.c) + abs(grid.transform.f)) % (2 ** 32)
     refl = np.random.default_rng(seed).random((3, *grid.shape), dtype="float32") * 0.4
     p = ctx.path("work/s2_stack.tif")
@@ -76,7 +76,7 @@ def _fire_spread(ctx):
     with rasterio.open(ctx.inputs["s2_stack"], sharing=False) as ds:
         b12 = ds.read(3)
         grid = GeoGrid.from_dataset(ds)
-    arrival = ndimage.distance_transform_edt(b12 < 0.35).astype("float32") * ctx.workflow.resolution_m / 0.5 / 60
+    arrival = ndimage.distance_transform_edt(b12 < 0.35).astype("float32") * ctx.settings.resolution_m / 0.5 / 60
     p = ctx.path("rasters/fire_arrival.tif")
     write_raster(p, arrival, grid)
     q = ctx.path("work/fire_summary.json")
@@ -89,15 +89,16 @@ def _note(ctx, step, **extra):
     """Record where a step ran (outside the run folder, so output hashes are unaffected)."""
     log = ctx.run_dir.parent.parent / "calls.jsonl"
     with open(log, "a") as fh:
-        fh.write(json.dumps({"step": step, "wf": ctx.workflow.name, "pid": os.getpid(), **extra,
+        fh.write(json.dumps({"step": step, "wf": ctx.name, "pid": os.getpid(), **extra,
                              "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
                              "GDAL_CACHEMAX": os.environ.get("GDAL_CACHEMAX")}) + "\n")
 
 
 STEPS = [
-    Step("satellite", _satellite, satellite_dependent=True),
-    Step("road_graph", _road_graph),
-    Step("fire_spread", _fire_spread, needs=("s2_stack",), optional=("road_graph",), satellite_dependent=True),
+    Step("satellite", _satellite, section="description", sections=(), enabled=lambda cfg: True,
+         satellite_dependent=True, may_produce=("*",)),
+    Step("road_graph", _road_graph, may_produce=("*",)),
+    Step("fire_spread", _fire_spread, needs=("s2_stack",), optional=("road_graph",), satellite_dependent=True, may_produce=("*",)),
 ]
 
 

@@ -9,10 +9,10 @@ import pystac
 import pytest
 from pydantic import ValidationError
 
+from geofire.stages import outputs as export_stage
+from geofire.stages.contract import Step
 from geofire.testing.run_folder import make_fixture_run
 from geofire.workflow import runner
-from geofire.workflow.base import Step
-from geofire.workflow.stages import export as export_stage
 
 
 def test_outputs_section_validates():
@@ -33,7 +33,7 @@ def fixture_then_export(monkeypatch):
         fx = make_fixture_run(ctx.run_dir, name=ctx.name)
         return {k: v for k, v in fx.inputs.items()}
 
-    steps = [Step("stand_in", stand_in), *export_stage.STEPS]
+    steps = [Step("stand_in", stand_in, may_produce=("*",)), *export_stage.STAGE.steps]
     monkeypatch.setattr(runner, "ALL_STEPS", steps)
 
 

@@ -206,7 +206,7 @@ def _scene_safe(tmp: Path) -> tuple[Path, dict]:
 
 def _context(tmp: Path, satellite: dict, aoi: Path, name: str = "synthetic-s2"):
     from geofire.aoi import load_aoi
-    from geofire.workflow.base import StepContext
+    from geofire.workflow.runner import make_context
     from geofire.workflow.schema import Workflow
 
     wf = Workflow.model_validate({"name": name, "aoi": str(aoi), "synthetic": True, "crs": CRS,
@@ -214,13 +214,12 @@ def _context(tmp: Path, satellite: dict, aoi: Path, name: str = "synthetic-s2"):
                                   "satellite": satellite}, context={"base_dir": tmp})
     run = tmp / "run"
     run.mkdir(exist_ok=True)
-    return StepContext(workflow=wf, aoi=load_aoi(wf.aoi, crs=wf.crs), run_dir=run, reference_time=wf.reference_time,
-                       inputs={})
+    return make_context(wf, "satellite", run_dir=run, aoi=load_aoi(wf.aoi, crs=wf.crs), inputs={})
 
 
 @pytest.fixture(scope="module")
 def synthetic_run(tmp_path_factory):
-    from geofire.workflow.stages.satellite import run_fire_products, run_satellite
+    from geofire.stages.satellite_steps import run_fire_products, run_satellite
 
     tmp = tmp_path_factory.mktemp("s2run")
     safe, meta = _scene_safe(tmp)
@@ -338,7 +337,7 @@ def test_fire_products_on_a_stack_without_visible_bands(tmp_path):
 
 def test_pre_fire_scene_gives_dnbr_products(tmp_path):
     """A pre-fire and a post-fire .SAFE: dNBR, RdNBR, USGS classes and a dNBR burned area."""
-    from geofire.workflow.stages.satellite import run_fire_products, run_satellite
+    from geofire.stages.satellite_steps import run_fire_products, run_satellite
 
     H = W = 120
     t10 = Affine(10, 0, 700000, 0, -10, 3400000)

@@ -25,13 +25,12 @@ SLOVENIA = sorted((DATA / "slovenia-L1C-no-fire").glob("DERIVED_slovenia_L1C_sce
 def _run_workflow(yaml_path: Path, tmp: Path) -> dict:
     """Both satellite steps through the workflow file, with a hand-built StepContext."""
     from geofire.aoi import load_aoi
-    from geofire.workflow.base import StepContext
+    from geofire.stages.satellite_steps import run_fire_products, run_satellite
     from geofire.workflow.loader import load_workflow
-    from geofire.workflow.stages.satellite import run_fire_products, run_satellite
+    from geofire.workflow.runner import make_context
 
     wf = load_workflow(yaml_path)
-    ctx = StepContext(workflow=wf, aoi=load_aoi(wf.aoi, crs=wf.crs), run_dir=tmp, reference_time=wf.reference_time,
-                      inputs={})
+    ctx = make_context(wf, "satellite", run_dir=tmp, aoi=load_aoi(wf.aoi, crs=wf.crs), inputs={})
     ctx.inputs.update(run_satellite(ctx))
     out = run_fire_products(ctx)
     return {"ctx": ctx, "out": out, "summary": json.loads(out["fire_summary"].read_text())}

@@ -43,12 +43,12 @@ def test_bundled_model_names(tmp_path):
     from geofire.errors import ConfigError, InputDataError
     from geofire.roads.pipeline import segment_ortho
     from geofire.roads.segment import bundled_weights_path, load_model
-    from geofire.workflow.stages.roads import _files
+    from geofire.stages.roads import _files
 
     vegas = str(DATA / "vegas" / "RGB-PanSharpen_AOI_2_Vegas_img0.tif")
     wf = _wf(tmp_path, {"ortho": vegas, "model": "bundled-uav"})
     assert wf.roads.model == "bundled-uav"
-    assert bundled_weights_path("bundled-uav") in _files(wf)  # new weights -> new cache key
+    assert bundled_weights_path("bundled-uav") in _files(wf.roads)  # new weights -> new cache key
     assert load_model("bundled-uav").in_channels == 4 and load_model("bundled").in_channels == 3
     with pytest.raises(ConfigError, match="bundled-uav"):
         bundled_weights_path("bundled-xl")
@@ -89,8 +89,8 @@ def test_classical_segmentation_and_graph_on_vegas(tmp_path):
 
 
 def test_vector_only_graph_clipped_to_aoi(tmp_path):
-    from geofire.workflow.base import StepContext
-    from geofire.workflow.stages.roads import run_road_graph
+    from geofire.stages.roads_steps import run_road_graph
+    from geofire.workflow.runner import make_context
 
     aoi = tmp_path / "aoi.geojson"
     aoi.write_text(json.dumps({"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [
@@ -100,10 +100,8 @@ def test_vector_only_graph_clipped_to_aoi(tmp_path):
     from geofire.aoi import load_aoi
 
     a = load_aoi(wf.aoi)
-    from datetime import UTC, datetime
 
-    ctx = StepContext(workflow=wf, aoi=a, run_dir=tmp_path / "run", reference_time=datetime(2017, 1, 1, tzinfo=UTC),
-                      inputs={})
+    ctx = make_context(wf, "road_graph", aoi=a, run_dir=tmp_path / "run", inputs={})
     out = run_road_graph(ctx)
     G = read_graph(out["road_graph"])
     assert {d["highway"] for *_, d in G.edges(data=True)} <= {"primary", "secondary"}
@@ -116,14 +114,13 @@ def test_vector_only_graph_clipped_to_aoi(tmp_path):
 
 def test_condition_from_the_satellite_stack(tmp_path):
     """ndvi_source: s2 reads B04/B08 of the satellite step's s2_stack on the AOI grid."""
-    from datetime import UTC, datetime
 
     import numpy as np
 
     from geofire.aoi import load_aoi
     from geofire.grid import write_raster
-    from geofire.workflow.base import StepContext
-    from geofire.workflow.stages.roads import run_road_graph
+    from geofire.stages.roads_steps import run_road_graph
+    from geofire.workflow.runner import make_context
 
     aoi = tmp_path / "aoi.geojson"
     aoi.write_text(json.dumps({"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [
@@ -136,8 +133,7 @@ def test_condition_from_the_satellite_stack(tmp_path):
     nir = np.full(grid.shape, 0.10, np.float32)   # NDVI 1/3 on the west half: poor (median >= 0.25)
     nir[:, grid.width // 2:] = 0.06               # NDVI 0.09 on the east half: good
     s2 = write_raster(tmp_path / "s2_stack.tif", np.stack([red, nir]), grid, descriptions=["B04", "B08"])
-    ctx = StepContext(workflow=wf, aoi=a, run_dir=tmp_path / "run", reference_time=datetime(2017, 1, 1, tzinfo=UTC),
-                      inputs={"s2_stack": s2})
+    ctx = make_context(wf, "road_graph", aoi=a, run_dir=tmp_path / "run", inputs={"s2_stack": s2})
     G = read_graph(run_road_graph(ctx)["road_graph"])
     xmid = grid.bounds[0] + 0.5 * (grid.bounds[2] - grid.bounds[0])
     seen = set()

@@ -285,7 +285,7 @@ def test_travel_model_uses_edge_speeds_then_the_condition_table():
 
 
 def test_fire_front_distance_equals_brute_force():
-    from geofire.routing.fire import fire_front_distance
+    from geofire.routing.fire_arrival import fire_front_distance
 
     rng = np.random.default_rng(5)
     grid = GeoGrid.from_bounds((X0, Y0, X0 + 3000, Y0 + 2000), 50.0, CRS)

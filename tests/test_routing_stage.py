@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from geofire.errors import ConfigError
-from geofire.workflow.base import StepContext
+from geofire.workflow.runner import make_context
 
 DATA = Path(__file__).parent / "data" / "cems"
 REF = datetime(2019, 9, 12, 0, 0, tzinfo=UTC)
@@ -55,12 +54,11 @@ def _fire(tmp_path, wf, lonlat=(152.60, -29.95), speed_m_per_min=20.0):
 
 
 def test_routing_step_on_real_roads(tmp_path):
-    from geofire.workflow.stages.routing import run_routing
+    from geofire.stages.routing_steps import run_routing
 
     wf = _workflow(tmp_path)
     aoi, fire = _fire(tmp_path, wf)
-    ctx = StepContext(workflow=wf, aoi=aoi, run_dir=tmp_path / "run", reference_time=REF,
-                      inputs={"fire_arrival": fire})
+    ctx = make_context(wf, "routing", aoi=aoi, run_dir=tmp_path / "run", inputs={"fire_arrival": fire})
     out = run_routing(ctx)
     assert set(out) >= {"routes_geojson", "routing_vectors"}
     fc = json.loads(out["routes_geojson"].read_text())
@@ -94,10 +92,10 @@ def test_route_avoids_the_fire_compared_with_no_fire(tmp_path):
     G = graph_from_vectors(DATA / "EMSR408_AOI05_DEL_PRODUCT_transportationL.json.gz", crs=aoi.crs)
     csr = CSRGraph.from_networkx(G)
     tm = TravelModel.for_mode("drive")
-    from geofire.workflow.stages.routing import _points
+    from geofire.stages.routing_steps import read_points
 
-    starts, _ = _points(wf.routing.starts, None, wf.routing, csr.crs, "start", REF, 0.0)
-    shelters, _ = _points(wf.routing.shelters, None, wf.routing, csr.crs, "shelter", REF, 0.0)
+    starts, _ = read_points(wf.routing.starts, None, wf.routing, csr.crs, "start", REF, 0.0)
+    shelters, _ = read_points(wf.routing.shelters, None, wf.routing, csr.crs, "shelter", REF, 0.0)
     calm = RoutePlanner(csr, tm).route(starts[0], shelters)
     hot = RoutePlanner(csr, tm, arrival_min=arr, grid=grid, safety_margin_s=600).route(starts[0], shelters)
     assert calm.status == "ok"
@@ -116,17 +114,17 @@ def test_config_errors(tmp_path):
         _workflow(tmp_path, starts=[{"id": "a", "lon": 152.5}])
     with pytest.raises(ValidationError, match="needs shelters"):
         _workflow(tmp_path, shelters=[])
-    from geofire.workflow.stages.routing import run_routing
+    from geofire.stages.routing_steps import run_routing
+    from geofire.workflow.wiring import check_wiring
 
+    # an ensemble quantile no step makes: refused before anything runs, naming step and product
     wf = _workflow(tmp_path, arrival_raster="fire_arrival_p90")
     aoi, fire = _fire(tmp_path, wf)
-    ctx = StepContext(workflow=wf, aoi=aoi, run_dir=tmp_path / "run", reference_time=REF,
-                      inputs={"fire_arrival": fire})
-    with pytest.raises(ConfigError, match="fire_arrival_p90"):
-        run_routing(ctx)
+    problems = check_wiring(wf)
+    assert [(p.step, p.product) for p in problems] == [("routing", "fire_arrival_p90")]
+    assert "ensemble.members > 0" in problems[0].message
     wf = _workflow(tmp_path, starts=[{"id": "sea", "lon": 153.5, "lat": -30.0}])
-    ctx = StepContext(workflow=wf, aoi=aoi, run_dir=tmp_path / "run2", reference_time=REF,
-                      inputs={"fire_arrival": fire})
+    ctx = make_context(wf, "routing", aoi=aoi, run_dir=tmp_path / "run2", inputs={"fire_arrival": fire})
     from geofire.errors import InputDataError
 
     with pytest.raises(InputDataError, match="from the nearest road"):
@@ -165,7 +163,7 @@ def test_points_from_files_and_map_coordinates(tmp_path):
     import geopandas as gpd
     import shapely
 
-    from geofire.workflow.stages.routing import run_routing
+    from geofire.stages.routing_steps import run_routing
 
     sh = gpd.GeoDataFrame({"id": ["nymboida"], "name": ["Nymboida"]},
                           geometry=[shapely.Point(152.735, -29.930)], crs="EPSG:4326")
@@ -179,8 +177,7 @@ def test_points_from_files_and_map_coordinates(tmp_path):
     wf = _workflow(tmp_path, starts=[{"id": "dal", "x": x, "y": y}], shelters=[],
                    starts_file=str(tmp_path / "starts.geojson"), shelters_file=str(tmp_path / "shelters.gpkg"))
     aoi, fire = _fire(tmp_path, wf)
-    ctx = StepContext(workflow=wf, aoi=aoi, run_dir=tmp_path / "run", reference_time=REF,
-                      inputs={"fire_arrival": fire})
+    ctx = make_context(wf, "routing", aoi=aoi, run_dir=tmp_path / "run", inputs={"fire_arrival": fire})
     run_routing(ctx)
     summary = json.loads((tmp_path / "run" / "work" / "routing_summary.json").read_text())
     ev = {e["start_id"]: e for e in summary["evacuees"]}
@@ -194,7 +191,7 @@ def test_fire_raster_in_another_crs_than_the_graph(tmp_path):
     get the same verdicts and nearly the same slack as with everything in one CRS."""
     from geofire.roads.graph_io import write_graph
     from geofire.roads.vector import graph_from_vectors
-    from geofire.workflow.stages.routing import run_routing
+    from geofire.stages.routing_steps import run_routing
 
     wf = _workflow(tmp_path)
     aoi, fire = _fire(tmp_path, wf)
@@ -203,9 +200,9 @@ def test_fire_raster_in_another_crs_than_the_graph(tmp_path):
     for crs in (aoi.crs, "EPSG:3577"):  # the AOI's UTM 56S, and GDA94 / Australian Albers
         tag = str(crs).replace(":", "")
         gpath = write_graph(graph_from_vectors(roads, crs=crs), tmp_path / f"graph_{tag}.gpkg")
-        ctx = StepContext(workflow=wf.model_copy(update={"routing": wf.routing.model_copy(update={"road_vectors": None})}),
-                          aoi=aoi, run_dir=tmp_path / f"run_{tag}", reference_time=REF,
-                          inputs={"fire_arrival": fire, "road_graph": gpath})
+        ctx = make_context(wf.model_copy(update={"routing": wf.routing.model_copy(update={"road_vectors": None})}),
+                           "routing", aoi=aoi, run_dir=tmp_path / f"run_{tag}",
+                           inputs={"fire_arrival": fire, "road_graph": gpath})
         run_routing(ctx)
         summary = json.loads((tmp_path / f"run_{tag}" / "work" / "routing_summary.json").read_text())
         results[tag] = {e["start_id"]: e for e in summary["evacuees"]}

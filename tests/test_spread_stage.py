@@ -12,7 +12,7 @@ import pytest
 import rasterio
 
 from geofire.errors import GeofireError
-from geofire.workflow.base import StepContext
+from geofire.workflow.runner import make_context
 
 REF = datetime(2022, 8, 24, 6, 0, tzinfo=UTC)
 FIRMS = Path(__file__).parent / "data" / "firms" / "DERIVED_firms_modis_in_EMSR408_AOI05.csv"
@@ -32,12 +32,11 @@ def _ctx(wf, tmp_path, inputs=None):
 
     run = tmp_path / "run"
     run.mkdir(exist_ok=True)
-    return StepContext(workflow=wf, aoi=load_aoi(wf.aoi), run_dir=run, reference_time=wf.reference_time,
-                       inputs=inputs or {})
+    return make_context(wf, "fire_spread", aoi=load_aoi(wf.aoi), run_dir=run, inputs=inputs or {})
 
 
 def test_rothermel_step_with_ensemble(aoi_file, tmp_path):
-    from geofire.workflow.stages.spread import run_fire_spread
+    from geofire.stages.fire_spread_steps import run_fire_spread
 
     section = {"horizon_h": 2, "isochrone_interval_min": 30,
                "ignition": {"points": [{"lon": 106.385, "lat": 29.835}], "radius_m": 20},
@@ -71,7 +70,7 @@ def test_rothermel_step_with_ensemble(aoi_file, tmp_path):
 
 
 def test_ca_step_and_smoke_wind(aoi_file, tmp_path):
-    from geofire.workflow.stages.spread import run_fire_spread
+    from geofire.stages.fire_spread_steps import run_fire_spread
 
     summary = tmp_path / "fire_summary.json"
     summary.write_text(json.dumps({"observed_at": "2022-08-24T05:30:00Z", "crs": "EPSG:32648",
@@ -98,7 +97,7 @@ def test_ca_step_and_smoke_wind(aoi_file, tmp_path):
 def test_ca_follows_the_wind_series(aoi_file, tmp_path):
     """The CA steps through the wind series: wind from the west, then after 20 min from the
     north -> the fire ends further south than under the west wind alone."""
-    from geofire.workflow.stages.spread import run_fire_spread
+    from geofire.stages.fire_spread_steps import run_fire_spread
 
     def centroid(series):
         section = {"model": "ca", "horizon_h": 1, "isochrone_interval_min": 20, "quicklooks": False,
@@ -121,7 +120,7 @@ def test_ca_follows_the_wind_series(aoi_file, tmp_path):
 def test_firms_ignition_and_calibration(tmp_path):
     """Real FIRMS hotspots over EMSR408 AOI05: ignition from the first day, calibration against
     the hotspots up to the reference time, restart from them."""
-    from geofire.workflow.stages.spread import run_fire_spread
+    from geofire.stages.fire_spread_steps import run_fire_spread
 
     aoi = tmp_path / "aoi.geojson"
     aoi.write_text(json.dumps({"type": "Polygon", "coordinates": [[[152.1, -30.4], [152.7, -30.4], [152.7, -29.85],
@@ -145,7 +144,7 @@ def test_firms_ignition_and_calibration(tmp_path):
 def test_bad_sections(aoi_file, tmp_path):
     from pydantic import ValidationError
 
-    from geofire.workflow.stages.spread import run_fire_spread
+    from geofire.stages.fire_spread_steps import run_fire_spread
 
     with pytest.raises(ValidationError, match="exactly one pair"):
         _wf(aoi_file, tmp_path, {"ignition": {"points": [{"lon": 1.0}]}})
@@ -169,7 +168,7 @@ def test_satellite_products_ndvi_fuel_dem_and_wind_series(aoi_file, tmp_path):
     observed_at), fuel from NDVI (water does not burn), slope from a DEM, a wind series."""
     from geofire.aoi import load_aoi
     from geofire.grid import write_raster
-    from geofire.workflow.stages.spread import run_fire_spread
+    from geofire.stages.fire_spread_steps import run_fire_spread
 
     grid = load_aoi(aoi_file).grid(20.0)
     h, w = grid.shape
@@ -210,7 +209,7 @@ def test_satellite_products_ndvi_fuel_dem_and_wind_series(aoi_file, tmp_path):
 def test_fuel_raster_with_unknown_code(aoi_file, tmp_path):
     from geofire.aoi import load_aoi
     from geofire.grid import write_raster
-    from geofire.workflow.stages.spread import run_fire_spread
+    from geofire.stages.fire_spread_steps import run_fire_spread
 
     grid = load_aoi(aoi_file).grid(20.0)
     codes = np.full(grid.shape, 102, "int16")
@@ -227,7 +226,7 @@ def test_polygon_time_field_bad_values(aoi_file, tmp_path, value, match):
     import shapely
 
     from geofire.aoi import load_aoi
-    from geofire.workflow.stages.spread import run_fire_spread
+    from geofire.stages.fire_spread_steps import run_fire_spread
 
     grid = load_aoi(aoi_file).grid(20.0)
     x0, y0, x1, y1 = grid.bounds
@@ -240,7 +239,7 @@ def test_polygon_time_field_bad_values(aoi_file, tmp_path, value, match):
 
 
 def test_unreadable_ignition_polygons(aoi_file, tmp_path):
-    from geofire.workflow.stages.spread import run_fire_spread
+    from geofire.stages.fire_spread_steps import run_fire_spread
 
     (tmp_path / "ign.gpkg").write_bytes(b"not a geopackage")
     wf = _wf(aoi_file, tmp_path, {"ignition": {"polygons": "ign.gpkg"}})

@@ -82,7 +82,7 @@ def test_schedule_prints_cron_and_systemd(tmp_path, aoi_file, monkeypatch, capsy
     (5, "*/5 * * * *", "*-*-* *:00/5:00"), (60, "0 * * * *", "*-*-* 00/1:00:00"),
     (360, "0 */6 * * *", "*-*-* 00/6:00:00")])
 def test_schedule_intervals(every, cron, calendar, tmp_path):
-    from geofire.workflow.watch_cli import cron_line, systemd_units
+    from geofire.cli.watch import cron_line, systemd_units
 
     wf = tmp_path / "a b.yaml"  # a space: quoted for the shell and for systemd
     line = cron_line([wf], every_min=every, workdir=tmp_path)

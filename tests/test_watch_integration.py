@@ -9,7 +9,7 @@ import pytest
 from test_watch_support import age, make_safe
 
 from geofire.scenes import WatchConfig
-from geofire.workflow.stages import satellite as satellite_stage
+from geofire.stages import satellite as satellite_stage
 from geofire.workflow.watch import Watcher, WatchState
 
 pytestmark = pytest.mark.skipif("scene" not in satellite_stage.Config.model_fields,

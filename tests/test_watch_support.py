@@ -24,9 +24,10 @@ import numpy as np
 import yaml
 from affine import Affine
 
+from geofire.config import InputPath, Section
 from geofire.errors import InputDataError
 from geofire.scenes.config import WatchConfig
-from geofire.workflow.base import InputPath, Section, Step
+from geofire.stages.contract import Step
 from geofire.workflow.schema import Workflow
 
 #: Upper-left corner (EPSG:32648) inside the conftest AOI (x 633304..635263, y 3300770..3302963).
@@ -110,16 +111,16 @@ def stand_in_steps(call_log: Path, *, slow_flag: Path | None = None) -> list[Ste
 
     def log_call(step: str, ctx) -> None:
         with open(call_log, "a") as fh:
-            fh.write(json.dumps({"step": step, "workflow": ctx.workflow.name,
-                                 "scene": str(ctx.workflow.satellite.scene) if ctx.workflow.satellite else None,
+            fh.write(json.dumps({"step": step, "workflow": ctx.name,
+                                 "scene": str(ctx.config.scene) if ctx.config else None,
                                  "pid": os.getpid()}) + "\n")
 
     def satellite(ctx):
         log_call("satellite", ctx)
-        scene = ctx.workflow.satellite.scene
+        scene = ctx.config.scene
         if scene is None:
             raise InputDataError("satellite.scene is not set")
-        if ctx.workflow.satellite.fail_on and ctx.workflow.satellite.fail_on in scene.name:
+        if ctx.config.fail_on and ctx.config.fail_on in scene.name:
             raise RuntimeError("simulated bug")
         if slow_flag is not None and slow_flag.with_suffix(".go").exists():
             slow_flag.write_text("started")
@@ -143,13 +144,17 @@ def stand_in_steps(call_log: Path, *, slow_flag: Path | None = None) -> list[Ste
         p.write_text(json.dumps({"from": s2["scene"], "edges": roads["edges"]}))
         return {"fire_arrival": p}
 
-    def sat_files(wf):
-        return [wf.satellite.scene] if wf.satellite and wf.satellite.scene else []
+    def sat_files(cfg):  # cfg: the workflow's satellite section
+        return [cfg.scene] if cfg is not None and cfg.scene else []
 
     return [
-        Step("satellite", satellite, sections=("satellite",), input_files=sat_files, satellite_dependent=True),
-        Step("road_graph", road_graph),
-        Step("fire_spread", fire_spread, needs=("s2_stack", "road_graph"), satellite_dependent=True),
+        Step("satellite", satellite, section="satellite", input_files=sat_files, enabled=lambda cfg: True,
+             satellite_dependent=True, may_produce=("*",)),
+        # every stand-in sees the satellite section (for its call log); only `satellite` is keyed on it
+        Step("road_graph", road_graph, section="satellite", sections=(), enabled=lambda cfg: True,
+             may_produce=("*",)),
+        Step("fire_spread", fire_spread, section="satellite", sections=(), enabled=lambda cfg: True,
+             needs=("s2_stack", "road_graph"), satellite_dependent=True, may_produce=("*",)),
     ]
 
 

@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from geofire.errors import ConfigError, InputDataError, RunLockedError
+from geofire.stages.contract import Step
 from geofire.workflow import runner
-from geofire.workflow.base import Step
 
 
 def _write_workflow(tmp: Path, aoi_file: Path, name: str = "t") -> Path:
@@ -51,9 +51,9 @@ def fake_steps(tmp_path, monkeypatch):
         return {"c_out": p}
 
     steps = [
-        Step("a", step_a, input_files=lambda wf: [in_a]),
-        Step("b", step_b, needs=("a_out",)),
-        Step("c", step_c, input_files=lambda wf: [in_c]),
+        Step("a", step_a, input_files=lambda wf: [in_a], may_produce=("*",)),
+        Step("b", step_b, needs=("a_out",), may_produce=("*",)),
+        Step("c", step_c, input_files=lambda wf: [in_c], may_produce=("*",)),
     ]
     monkeypatch.setattr(runner, "ALL_STEPS", steps)
     return {"in_a": in_a, "in_c": in_c, "calls": calls}
@@ -125,7 +125,7 @@ def test_failed_step_keeps_latest(tmp_path, aoi_file, fake_steps, monkeypatch):
         raise InputDataError("scene.tif: cannot read")
 
     steps = list(runner.ALL_STEPS)
-    steps[1] = Step("b", broken, needs=("a_out",))
+    steps[1] = Step("b", broken, needs=("a_out",), may_produce=("*",))
     monkeypatch.setattr(runner, "ALL_STEPS", steps)
     fake_steps["in_a"].write_text("A3")
     with pytest.raises(InputDataError, match="cannot read"):
@@ -141,8 +141,8 @@ def test_failed_step_keeps_latest(tmp_path, aoi_file, fake_steps, monkeypatch):
 
 
 def test_missing_needed_input_is_a_config_error(tmp_path, aoi_file, monkeypatch):
-    monkeypatch.setattr(runner, "ALL_STEPS", [Step("b", lambda ctx: {}, needs=("road_graph",))])
-    with pytest.raises(ConfigError, match="needs road_graph"):
+    monkeypatch.setattr(runner, "ALL_STEPS", [Step("b", lambda ctx: {}, needs=("road_graph",), may_produce=("*",))])
+    with pytest.raises(ConfigError, match="step 'b' needs 'road_graph'"):
         runner.run_workflow(_write_workflow(tmp_path, aoi_file), out_root=tmp_path / "o")
 
 
@@ -158,7 +158,7 @@ _SLOW_SCRIPT = textwrap.dedent("""
     import sys, time
     from pathlib import Path
     from geofire.workflow import runner
-    from geofire.workflow.base import Step
+    from geofire.stages.contract import Step
 
     def slow(ctx):
         p = ctx.path("work/slow.txt")
@@ -170,7 +170,7 @@ _SLOW_SCRIPT = textwrap.dedent("""
     def quick(ctx):
         p = ctx.path("work/quick.txt"); p.write_text(sys.argv[4]); return {"quick": p}
 
-    runner.ALL_STEPS = [Step("quick", quick), Step("slow", slow)] if sys.argv[4] == "2" else [Step("quick", quick)]
+    runner.ALL_STEPS = [Step("quick", quick, may_produce=("*",)), Step("slow", slow, may_produce=("*",))] if sys.argv[4] == "2" else [Step("quick", quick, may_produce=("*",))]
     runner.run_workflow(sys.argv[1], out_root=sys.argv[2])
 """)
 
@@ -208,15 +208,15 @@ def test_cache_key_covers_only_inputs_the_step_read(tmp_path, aoi_file, monkeypa
 
     def consumer(ctx):
         calls.append("consumer")
-        if ctx.workflow.description == "use-s2":  # reads the optional input only when configured
+        if ctx.config == "use-s2":  # reads the optional input only when configured
             ctx.inputs.get("s2_stack")
         p = ctx.path("work/graph.txt")
         p.write_text("graph")
         return {"road_graph": p}
 
     monkeypatch.setattr(runner, "ALL_STEPS", [
-        Step("producer", producer, input_files=lambda wf: [src]),
-        Step("consumer", consumer, sections=("description",), optional=("s2_stack",)),
+        Step("producer", producer, input_files=lambda wf: [src], may_produce=("*",)),
+        Step("consumer", consumer, section="description", optional=("s2_stack",), may_produce=("*",)),
     ])
     wf = _write_workflow(tmp_path, aoi_file)
     out = tmp_path / "out"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import AwareDatetime, Field, model_validator
 
-from geofire.workflow.base import InputPath, Section
+from geofire.config import InputPath, Section
 
 __all__ = ["WatchConfig", "StacApiConfig"]
 

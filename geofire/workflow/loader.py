@@ -1,4 +1,5 @@
-"""Read a workflow YAML and report every problem at once, as ``FILE:LINE: field.path: message``."""
+"""Read a workflow YAML and report every problem at once, as ``FILE:LINE: field.path: message``:
+the schema's, then the wiring's (a step that needs a product no earlier step produces)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ from typing import Any
 import yaml
 from pydantic import ValidationError
 
+from geofire.config import validation_context
 from geofire.errors import ConfigError
 from geofire.workflow.schema import Workflow
+from geofire.workflow.wiring import check_wiring
 
 __all__ = ["WorkflowProblem", "load_workflow", "check_workflow"]
 
@@ -93,7 +96,7 @@ def check_workflow(path: str | os.PathLike[str], *, check_files: bool = True) ->
     if node is not None:
         _line_map(node, (), lines)
     try:
-        wf = Workflow.model_validate(data, context={"base_dir": p.resolve().parent, "check_files": check_files})
+        wf = Workflow.model_validate(data, context=validation_context(p.resolve().parent, check_files=check_files))
     except ValidationError as exc:
         problems = []
         for err in exc.errors(include_url=False):
@@ -110,7 +113,16 @@ def check_workflow(path: str | os.PathLike[str], *, check_files: bool = True) ->
             problems.append(WorkflowProblem(shown, _line_for(loc, lines), field, msg))
         problems.sort(key=lambda pr: pr.line)
         return None, problems
-    return wf, []
+    wiring = [WorkflowProblem(shown, _line_for(_section_of(w.step), lines), _section_of(w.step)[0], w.message)
+              for w in check_wiring(wf)]
+    return (None, wiring) if wiring else (wf, [])
+
+
+def _section_of(step: str) -> tuple[str, ...]:
+    from geofire.stages import ALL_STEPS
+
+    section = next((s.section for s in ALL_STEPS if s.name == step), None)
+    return (section,) if section else ("(wiring)",)
 
 
 def load_workflow(path: str | os.PathLike[str], *, check_files: bool = True) -> Workflow:

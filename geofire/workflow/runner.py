@@ -28,23 +28,23 @@ from typing import Any
 
 from geofire import __version__
 from geofire.aoi import load_aoi
-from geofire.errors import ConfigError, GeofireError
+from geofire.errors import ConfigError, GeofireError, InputDataError
 from geofire.grid import atomic_output
-from geofire.workflow.base import Step, StepContext
+from geofire.stages import ALL_STEPS as _STAGE_STEPS
+from geofire.stages import STAGES
+from geofire.stages.contract import RunSettings, Step, StepContext
 from geofire.workflow.fingerprint import FingerprintCache, hash_json
 from geofire.workflow.loader import load_workflow
 from geofire.workflow.locks import exclusive_lock
 from geofire.workflow.schema import Workflow
-from geofire.workflow.stages import export, roads, routing, satellite, spread
+from geofire.workflow.wiring import check_wiring
 
-__all__ = ["ALL_STEPS", "RunResult", "StepRecord", "enabled_steps", "run_workflow", "versions"]
+__all__ = ["ALL_STEPS", "RunResult", "StepRecord", "enabled_steps", "make_context", "run_workflow", "versions"]
 
 log = logging.getLogger(__name__)
 
-STAGE_MODULES = (satellite, roads, spread, routing, export)
-
-#: Every known step in data-flow order.
-ALL_STEPS: list[Step] = [s for m in STAGE_MODULES for s in m.STEPS]
+#: Every known step in data-flow order (tests replace it with stand-ins).
+ALL_STEPS: list[Step] = list(_STAGE_STEPS)
 
 #: Top-level fields every step depends on.
 _SHARED_FIELDS = ("name", "synthetic", "aoi", "crs", "reference_time", "resolution_m", "margin_m")
@@ -120,7 +120,40 @@ def code_fingerprint() -> str:
 
 
 def enabled_steps(wf: Workflow) -> list[Step]:
-    return [s for s in ALL_STEPS if s.enabled(wf)]
+    """The steps ``wf`` asks for, in run order."""
+    return [s for s in ALL_STEPS if s.is_enabled(wf)]
+
+
+def make_context(wf: Workflow, step: Step | str, *, run_dir: str | os.PathLike[str], aoi: Any = None,
+                 inputs: dict[str, Path] | None = None,
+                 progress: Callable[[str], None] | None = None) -> StepContext[Any]:
+    """The context the runner gives ``step`` of ``wf``: for running one step from Python.
+
+    Parameters
+    ----------
+    wf
+        The workflow.
+    step
+        The step, or its name (one of :data:`ALL_STEPS`).
+    run_dir
+        The folder its outputs go into.
+    aoi
+        The loaded AOI (default: loaded from ``wf.aoi`` in ``wf.crs``).
+    inputs
+        Files of earlier steps by product name.
+    progress
+        Called with one-line status messages.
+
+    Returns
+    -------
+    geofire.stages.contract.StepContext
+    """
+    if isinstance(step, str):
+        step = next(s for s in ALL_STEPS if s.name == step)
+    return StepContext(config=step.config_of(wf), settings=RunSettings.of(wf),
+                       aoi=aoi if aoi is not None else load_aoi(wf.aoi, crs=wf.crs, name=wf.name),
+                       run_dir=Path(run_dir), inputs=inputs if inputs is not None else {},
+                       progress=progress or (lambda msg: None))
 
 
 def _step_names() -> list[str]:
@@ -215,6 +248,9 @@ def run_workflow(
             f"(all known steps: {', '.join(_step_names())})"
         )
     rerun_from = names.index(from_step) if from_step is not None else len(names)
+    wiring = check_wiring(wf, ALL_STEPS)
+    if wiring:
+        raise ConfigError("\n".join(p.message for p in wiring))
 
     root = Path(out_root) if out_root is not None else Path.cwd() / "outputs" / wf.name
     aoi = load_aoi(wf.aoi, crs=wf.crs, name=wf.name)
@@ -253,19 +289,19 @@ def run_workflow(
         status = "failed"
         try:
             for i, step in enumerate(steps):
-                missing = [n for n in step.needs if n not in produced]
-                if missing:
-                    raise ConfigError(
-                        f"step {step.name!r} needs {', '.join(missing)}, which no earlier step of this "
-                        f"workflow produces; enable the section that makes it (steps here: {', '.join(names)})"
-                    )
-                external = {os.fspath(p): fps.path(Path(p)) for p in step.input_files(wf)}
+                needs = step.needs_for(wf)
+                missing = [n for n in needs if n not in produced]
+                if missing:  # declared by an earlier step, but it did not write it for this data
+                    raise InputDataError(
+                        f"step {step.name!r} needs {', '.join(missing)}, which the earlier steps did not write "
+                        f"for this input (steps here: {', '.join(names)}); see their messages above")
+                external = {os.fspath(p): fps.path(Path(p)) for p in step.files_for(wf)}
                 manifest["inputs"].update(external)
 
                 def key_for(used: list[str], step: Step = step, external: dict[str, str] = external) -> str:
                     return hash_json({
                         "step": step.name, "version": __version__, "code": code, "shared": shared,
-                        "sections": {s: wf_json.get(s) for s in step.sections},
+                        "sections": {s: wf_json.get(s) for s in step.cache_sections()},
                         "external": external,
                         "upstream": {n: produced_fps.get(n, "absent") for n in sorted(set(used))},
                     })
@@ -273,13 +309,13 @@ def run_workflow(
                 old = prev_steps.get(step.name) or {}
                 # the inputs this step read last time (a step that did not read s2_stack does not
                 # rerun because a new pass changed it); first run: everything it declares
-                guess = [*step.needs, *old.get("used_inputs", step.optional)]
+                guess = [*needs, *old.get("used_inputs", step.optional)]
                 record = _try_reuse(step, key_for(guess), guess, prev_dir, old, run_dir, fps,
                                     force or i >= rerun_from)
                 if record is None:
                     record = _run_step(step, wf, aoi, run_dir, produced, notify)
                     if record.status == "ran":
-                        record.used_inputs = sorted(set(step.needs) | set(record.used_inputs))
+                        record.used_inputs = sorted(set(needs) | set(record.used_inputs))
                         record.output_fingerprints = {k: fps.path(run_dir / v) for k, v in record.outputs.items()}
                     record.cache_key = key_for(record.used_inputs)
                 else:
@@ -302,9 +338,10 @@ def run_workflow(
         result = RunResult(wf.name, run_id, run_dir, status, records, manifest_path)
         if status == "succeeded":
             _point_latest(root, run_id)
-            for module in STAGE_MODULES:
-                for hook in getattr(module, "ON_SUCCESS", ()):
-                    hook(result, root, wf)
+            settings = RunSettings.of(wf)
+            for stage in STAGES:
+                for hook in stage.on_success:
+                    hook(run_dir, settings, getattr(wf, stage.section, None), aoi)
         else:
             failed = records[-1] if records else None
             exc = failed.__dict__.get("_exc") if failed is not None else None
@@ -388,7 +425,7 @@ def _run_step(step: Step, wf: Workflow, aoi: Any, run_dir: Path, produced: dict[
               notify: ProgressFn) -> StepRecord:
     notify("start", step.name, step.description or "running")
     inputs = _TrackingInputs(produced)
-    ctx = StepContext(workflow=wf, aoi=aoi, run_dir=run_dir, reference_time=wf.reference_time,
+    ctx = StepContext(config=step.config_of(wf), settings=RunSettings.of(wf), aoi=aoi, run_dir=run_dir,
                       inputs=inputs, progress=lambda msg: notify("message", step.name, msg))
     t0 = time.perf_counter()
     try:
@@ -402,6 +439,7 @@ def _run_step(step: Step, wf: Workflow, aoi: Any, run_dir: Path, produced: dict[
         rec = StepRecord(step.name, "failed", round(time.perf_counter() - t0, 3), {}, "",
                          f"{type(exc).__name__}: {exc}")
         return _reraise_later(rec, exc)
+    _check_declared(step, wf, out or {})
     rel: dict[str, str] = {}
     for name, path in (out or {}).items():
         p = Path(path).resolve()
@@ -413,6 +451,18 @@ def _run_step(step: Step, wf: Workflow, aoi: Any, run_dir: Path, produced: dict[
             raise RuntimeError(f"step {step.name} reported output {name} = {p}, but it was not written")
     return StepRecord(step.name, "ran", round(time.perf_counter() - t0, 3), rel, "",
                       used_inputs=sorted(inputs.used))
+
+
+def _check_declared(step: Step, wf: Workflow, out: dict[str, Path]) -> None:
+    """A step writes what it declares: every product it always makes, nothing undeclared
+    (a mismatch is a bug in the step, caught here rather than by a later step)."""
+    missing = [n for n in step.produces_for(wf) if n not in out]
+    extra = [n for n in out if not step.may_write(n, wf)]
+    if missing or extra:
+        raise RuntimeError(f"step {step.name} does not keep its declaration: "
+                           + "; ".join(x for x in (f"did not return {', '.join(missing)}" if missing else "",
+                                                   f"returned undeclared {', '.join(sorted(extra))}" if extra else "")
+                                       if x))
 
 
 def _reraise_later(record: StepRecord, exc: BaseException) -> StepRecord:

@@ -1,7 +1,7 @@
 """The workflow YAML: one file per area of interest.
 
-Top-level fields are shared by every step; each stage owns one section (its model lives in
-``geofire/workflow/stages/<stage>.py``). Paths are relative to the YAML file.
+Top-level fields are shared by every step; each stage owns one section (its model is the
+stage's ``Config``, :mod:`geofire.stages`). Paths are relative to the YAML file.
 """
 
 from __future__ import annotations
@@ -10,24 +10,19 @@ from typing import Any
 
 from pydantic import AwareDatetime, Field, field_validator
 
+from geofire.config import InputPath, Section
 from geofire.scenes.config import WatchConfig
-from geofire.workflow.base import InputPath, Section
-from geofire.workflow.stages import export as export_stage
-from geofire.workflow.stages import roads as roads_stage
-from geofire.workflow.stages import routing as routing_stage
-from geofire.workflow.stages import satellite as satellite_stage
-from geofire.workflow.stages import spread as spread_stage
+from geofire.stages import STAGES
+from geofire.stages import fire_spread as spread_stage
+from geofire.stages import outputs as export_stage
+from geofire.stages import roads as roads_stage
+from geofire.stages import routing as routing_stage
+from geofire.stages import satellite as satellite_stage
 
 __all__ = ["Workflow", "SECTION_MODELS"]
 
 #: section name -> model, in the order of the data flow.
-SECTION_MODELS: dict[str, type[Section]] = {
-    "satellite": satellite_stage.Config,
-    "roads": roads_stage.Config,
-    "fire_spread": spread_stage.Config,
-    "routing": routing_stage.Config,
-    "outputs": export_stage.Config,
-}
+SECTION_MODELS: dict[str, type] = {stage.section: stage.config for stage in STAGES}
 
 
 class Workflow(Section):

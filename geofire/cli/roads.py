@@ -1,4 +1,4 @@
-"""``geofire roads ...`` subcommands (registered with the main CLI on import).
+"""Command ``geofire roads ...``.
 
 * ``geofire roads train``: train a road segmenter (:func:`geofire.roads.train.main_train`).
 """
@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import argparse
 
-from geofire.cli import register_command
+from geofire.cli.table import Command
+
+__all__ = ["COMMANDS"]
 
 
 def _add(p: argparse.ArgumentParser) -> None:
@@ -26,4 +28,4 @@ def _run(args: argparse.Namespace) -> int:
     raise SystemExit(f"unknown roads subcommand {args.roads_command!r}")
 
 
-register_command("roads", "road tools: `geofire roads train` trains a road segmentation model", _add, _run)
+COMMANDS = (Command("roads", "road tools: `geofire roads train` trains a road segmentation model", _add, _run),)

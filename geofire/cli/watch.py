@@ -1,4 +1,4 @@
-"""CLI commands ``geofire watch`` and ``geofire schedule`` (registered with geofire.cli)."""
+"""Commands ``geofire watch`` and ``geofire schedule``."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from geofire.cli import register_command
+from geofire.cli.table import Command
 from geofire.errors import ConfigError
 
-__all__ = ["cron_line", "systemd_units", "schedule_text"]
+__all__ = ["COMMANDS", "cron_line", "systemd_units", "schedule_text"]
 
 log = logging.getLogger(__name__)
 
@@ -105,10 +105,12 @@ def cmd_watch(args: argparse.Namespace) -> int:
 
 
 def _geofire_command() -> list[str]:
+    """How a unit calls geofire: the ``geofire`` script on PATH, else this interpreter's
+    ``python -m geofire`` (the same command table either way)."""
     exe = shutil.which("geofire")
     if exe:
         return [str(Path(exe).absolute())]
-    return [sys.executable, "-m", "geofire.cli"]
+    return [sys.executable, "-m", "geofire"]
 
 
 def _cron_spec(every_min: int) -> str:
@@ -237,8 +239,8 @@ def cmd_schedule(args: argparse.Namespace) -> int:
     return 0
 
 
-register_command("watch", "rerun workflows when new satellite passes arrive (inbox / STAC)",
-                 _add_watch_args, cmd_watch)
-register_command("schedule", "print cron and systemd timer units that run `geofire watch --once`",
-                 _add_schedule_args, cmd_schedule)
-
+COMMANDS = (
+    Command("watch", "rerun workflows when new satellite passes arrive (inbox / STAC)", _add_watch_args, cmd_watch),
+    Command("schedule", "print cron and systemd timer units that run `geofire watch --once`",
+            _add_schedule_args, cmd_schedule),
+)

@@ -1,4 +1,4 @@
-"""Workflow stage 'export': the ``outputs`` YAML section (`Config`) and the step ``export``.
+"""Workflow stage 'outputs': the ``outputs`` YAML section (`Config`) and the step ``export``.
 
 The step runs last. It gathers whatever the earlier steps wrote (``work/fire.gpkg``,
 ``work/road_graph.gpkg``, ``work/fire_spread.gpkg``, ``work/routing.gpkg``, ``rasters/*.tif``,
@@ -6,31 +6,34 @@ The step runs last. It gathers whatever the earlier steps wrote (``work/fire.gpk
 ``fire.geojson`` (RFC 7946), ``NAME.qgz`` (QGIS project), ``quicklooks/map_*.png`` and
 ``quicklooks/map_fire_routes.gif``, ``validation.json`` (GeoJSON and COG checks), and sidecar
 ``rasters/*.qml`` styles. The STAC catalog (``catalog.json`` + ``item.json`` in the run
-folder, ``outputs/NAME/catalog.json`` for the AOI) is written by :data:`ON_SUCCESS` once the
-whole run has succeeded, so it always names the right run and never a failed one.
-The work is done by :mod:`geofire.export`.
+folder, ``outputs/NAME/catalog.json`` for the AOI) is written by a success hook once the whole
+run has succeeded, so it always names the right run and never a failed one. The step
+functions are in :mod:`geofire.stages.outputs_steps`; the work is done by :mod:`geofire.export`.
 """
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from pydantic import Field
 
-from geofire.workflow.base import Section, Step, StepContext
+from geofire import products as P
+from geofire.config import Section
+from geofire.stages.contract import RunSettings, Stage, Step
 
-log = logging.getLogger(__name__)
+if TYPE_CHECKING:
+    from geofire.aoi import AOI
+
+__all__ = ["Config", "STAGE"]
 
 #: Everything the step may read (all optional: it exports what exists). Rasters are also found
 #: by scanning ``rasters/``; the names here only make their changes rerun the step.
 _READS = (
-    "fire_vectors", "fire_summary", "road_graph", "fire_spread_vectors", "routes_geojson", "routing_vectors",
-    "s2_stack", "fire_arrival", "fire_arrival_p10", "fire_arrival_p50", "fire_arrival_p90",
-    "active_fire", "burned_area", "smoke", "ndvi", "nbr", "road_probability", "road_mask", "uav_ndvi",
-    "burn_probability_1h", "burn_probability_2h", "burn_probability_3h", "burn_probability_6h",
-    "fire_spread_summary", "routing_summary",
+    P.FIRE_VECTORS, P.FIRE_SUMMARY, P.ROAD_GRAPH, P.FIRE_SPREAD_VECTORS, P.ROUTES_GEOJSON, P.ROUTING_VECTORS,
+    P.S2_STACK, *P.ARRIVAL_RASTERS, P.ACTIVE_FIRE, P.BURNED_AREA, P.SMOKE, P.NDVI, P.NBR, P.ROAD_PROBABILITY,
+    P.ROAD_MASK, P.UAV_NDVI, *(P.burn_probability(h) for h in (1, 2, 3, 6)),
+    P.FIRE_SPREAD_SUMMARY, P.ROUTING_SUMMARY,
 )
 
 
@@ -53,44 +56,26 @@ class Config(Section):
                          "validation.json and log a warning)")
 
 
-def _export(ctx: StepContext) -> dict[str, Path]:
-    from geofire.export.run import ExportOptions, export_run
-
-    cfg: Config = ctx.workflow.outputs
-    opts = ExportOptions(**{**cfg.model_dump(), "stac": False})
-    return export_run(ctx.run_dir, ctx.name, reference_time=ctx.reference_time, synthetic=ctx.workflow.synthetic,
-                      crs=ctx.aoi.crs, inputs=ctx.inputs, options=opts, progress=ctx.progress,
-                      aoi_lonlat=ctx.aoi.lonlat())
+_STEPS = "geofire.stages.outputs_steps"
 
 
-def _write_stac(result: Any, root: Path, wf: Any) -> None:
-    """ON_SUCCESS hook: the run's STAC item/catalog and the AOI catalog ``root/catalog.json``."""
-    if not wf.outputs.stac or getattr(result, "status", "") != "succeeded":
-        return
-    try:
-        from geofire.aoi import load_aoi
-        from geofire.export.run import parse_time, read_json
-        from geofire.export.stac import catalog_run_folder
+def _write_stac(run_dir: Path, settings: RunSettings, cfg: Config, aoi: AOI) -> None:
+    """Success hook: the run's STAC item/catalog and the AOI catalog beside the run folders."""
+    if cfg.stac:
+        from geofire.stages.outputs_steps import write_stac
 
-        run_dir = Path(result.run_dir)
-        aoi = load_aoi(wf.aoi, crs=wf.crs)
-        observed = parse_time(read_json(run_dir / "work/fire_summary.json").get("observed_at"))
-        catalog_run_folder(run_dir, wf.name, geometry=aoi.lonlat(), synthetic=wf.synthetic,
-                           reference_time=wf.reference_time, observed_at=observed)
-    except Exception as exc:  # the run succeeded; a catalog failure must not hide that
-        log.error("STAC catalog for %s not written: %s", getattr(result, "run_dir", "?"), exc)
+        write_stac(run_dir, settings, aoi)
 
 
-STEPS: list[Step] = [
+STAGE = Stage("outputs", Config, (
     Step(
         name="export",
-        func=_export,
+        run=f"{_STEPS}:run_export",
+        section="outputs",
         sections=("outputs", "name", "synthetic"),
-        needs=(),
         optional=_READS,
+        produces=(P.EXPORT_VALIDATION,),
+        may_produce=(P.GPKG, P.FIRE_GEOJSON, P.QGIS_PROJECT, P.MAP_QUICKLOOK, P.MAP_ANIMATION, P.RASTER_STYLE),
         description="styled GeoPackage, RFC 7946 GeoJSON, COG checks, QGIS project, quicklooks",
     ),
-]
-
-#: Called by the runner after a successful run: writes the STAC catalog.
-ON_SUCCESS = (_write_stac,)
+), on_success=(_write_stac,))

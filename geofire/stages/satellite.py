@@ -10,22 +10,22 @@ Steps (in order):
   (``work/fire_summary.json``) and one COG per product in ``rasters/`` (logical name = stem),
   plus the four quicklooks in ``quicklooks/``.
 
-The library code lives in :mod:`geofire.sentinel2` and :mod:`geofire.fire`.
+The step functions are in :mod:`geofire.stages.satellite_steps`; the library code in
+:mod:`geofire.sentinel2` and :mod:`geofire.fire`.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal, get_args
+from typing import Literal, get_args
 
 from pydantic import AwareDatetime, Field, ValidationInfo, field_validator, model_validator
 
-from geofire.workflow.base import InputPath, Section, Step, StepContext
+from geofire import products as P
+from geofire.config import InputPath, Section
+from geofire.stages.contract import Stage, Step
 
-if TYPE_CHECKING:
-    from geofire.workflow.schema import Workflow
-
-__all__ = ["Config", "ActiveFireConfig", "BurnedAreaConfig", "SmokeConfig", "ValidationConfig", "STEPS"]
+__all__ = ["Config", "ActiveFireConfig", "BurnedAreaConfig", "SmokeConfig", "ValidationConfig", "STAGE"]
 
 AlgorithmName = Literal["sentinel_hub", "hu2021", "liu2021", "murphy2016"]
 BiomeName = Literal["tropical_moist_forest", "tropical_dry_forest", "savanna", "mediterranean",
@@ -128,103 +128,32 @@ class Config(Section):
         return v
 
 
-def _cfg(ctx: StepContext) -> Config:
-    cfg = ctx.workflow.satellite
-    if cfg is None:
-        from geofire.errors import ConfigError
-
-        raise ConfigError(f"workflow {ctx.workflow.name}: the satellite steps need a 'satellite:' section")
-    return cfg
-
-
-def _open(path: Path, cfg: Config):  # -> SceneSource
-    from geofire.sentinel2.readers import open_source
-
-    return open_source(path, band_names=cfg.band_names, dn_scale=cfg.dn_scale, dn_offset=cfg.dn_offset,
-                       sensing_time=cfg.sensing_time, item_id=cfg.item_id)
-
-
-def run_satellite(ctx: StepContext) -> dict[str, Path]:
-    """Step ``satellite``: the scene (and pre-fire scene) onto the AOI grid."""
-    from geofire.sentinel2.ingest import ingest
-
-    cfg = _cfg(ctx)
-    grid = ctx.aoi.grid(ctx.workflow.resolution_m, ctx.workflow.margin_m)
-    extra = {"SYNTHETIC": "yes"} if ctx.workflow.synthetic else {}
-    out: dict[str, Path] = {}
-    # (file suffix, scene, bands): the pre-fire stack keeps every band it has
-    scenes = [("", cfg.scene, cfg.bands)]
-    if cfg.pre_fire_scene is not None:
-        scenes.append(("_pre", cfg.pre_fire_scene, None))
-    for suffix, scene, bands in scenes:
-        src = _open(scene, cfg)
-        if not suffix:
-            ctx.progress(f"reading {src.kind} scene {Path(scene).name} ({', '.join(src.band_names)})")
-        stack, masks = ctx.path(f"work/s2_stack{suffix}.tif"), ctx.path(f"work/s2_masks{suffix}.tif")
-        ingest(src, grid, stack, masks, bands=bands, block=cfg.block_size, resampling=cfg.resampling,
-               progress=ctx.progress, extra_tags=extra)
-        out[f"s2_stack{suffix}"] = stack
-        out[f"s2_masks{suffix}"] = masks
-    return out
-
-
-def run_fire_products(ctx: StepContext) -> dict[str, Path]:
-    """Step ``fire_products``: every fire product of the stack."""
-    from geofire.fire.products import (
-        FireParams,
-        compute_fire_products,
-        write_summary,
-        write_vectors,
-    )
-    from geofire.fire.validation import score_against_reference
-
-    cfg = _cfg(ctx)
-    af, ba = cfg.active_fire, cfg.burned_area
-    params = FireParams(
-        algorithms=list(af.algorithms), primary=af.primary, min_votes=af.min_votes, biome=af.biome,
-        nir_band=af.nir_band, saturation=af.saturation_reflectance, burned_method=ba.method,
-        burned_threshold=ba.threshold, mmu_m2=ba.min_mapping_unit_m2, smoke_enabled=cfg.smoke.enabled,
-        plume_attach_m=cfg.smoke.plume_attach_m, cluster_gap_px=cfg.cluster_gap_px,
-        min_polygon_area_m2=cfg.min_polygon_area_m2, block=cfg.block_size, quicklooks=cfg.quicklooks,
-        synthetic=ctx.workflow.synthetic)
-    res = compute_fire_products(ctx.inputs["s2_stack"], ctx.inputs.get("s2_masks"), ctx.run_dir / "rasters", params,
-                                pre_stack_path=ctx.inputs.get("s2_stack_pre"),
-                                quicklook_dir=ctx.run_dir / "quicklooks", progress=ctx.progress)
-    if cfg.validation is not None:
-        res.summary["validation"] = score_against_reference(
-            res.rasters[cfg.validation.product], cfg.validation.reference, product=cfg.validation.product)
-    gpkg = write_vectors(ctx.path("work/fire.gpkg"), res.vectors)
-    summary = write_summary(ctx.path("work/fire_summary.json"), res.summary)
-    out = {"fire_vectors": gpkg, "fire_summary": summary}
-    out.update(res.rasters)
-    out.update({f"quicklook_{k}": v for k, v in res.quicklooks.items()})
-    return out
-
-
-def _scene_inputs(wf: Workflow) -> list[Path]:
+def _scene_inputs(cfg: Config) -> list[Path]:
     """The files step ``satellite`` reads: the scene(s)."""
-    cfg = wf.satellite
-    if cfg is None:
-        return []
     return [cfg.scene] + ([cfg.pre_fire_scene] if cfg.pre_fire_scene else [])
 
 
-def _fire_inputs(wf: Workflow) -> list[Path]:
+def _fire_inputs(cfg: Config) -> list[Path]:
     """The files step ``fire_products`` reads besides the stacks: the validation reference.
     (The scene reaches it only through ``s2_stack``, whose fingerprint is in its cache key.)"""
-    cfg = wf.satellite
-    return [cfg.validation.reference] if cfg is not None and cfg.validation is not None else []
+    return [cfg.validation.reference] if cfg.validation is not None else []
 
 
-def _enabled(wf: Workflow) -> bool:
-    return wf.satellite is not None
+def _stacks(cfg: Config) -> tuple[str, ...]:
+    pre = (P.S2_STACK_PRE, P.S2_MASKS_PRE) if cfg.pre_fire_scene is not None else ()
+    return (P.S2_STACK, P.S2_MASKS, *pre)
 
 
-STEPS: list[Step] = [
-    Step("satellite", run_satellite, sections=("satellite",), input_files=_scene_inputs, enabled=_enabled,
-         satellite_dependent=True, description="Sentinel-2 scene -> band stack + masks on the AOI grid"),
-    Step("fire_products", run_fire_products, sections=("satellite",), needs=("s2_stack",),
-         optional=("s2_masks", "s2_stack_pre"), input_files=_fire_inputs, enabled=_enabled, satellite_dependent=True,
+_STEPS = "geofire.stages.satellite_steps"
+
+STAGE = Stage("satellite", Config, (
+    Step("satellite", f"{_STEPS}:run_satellite", section="satellite", input_files=_scene_inputs,
+         produces=_stacks, satellite_dependent=True,
+         description="Sentinel-2 scene -> band stack + masks on the AOI grid"),
+    Step("fire_products", f"{_STEPS}:run_fire_products", section="satellite", needs=(P.S2_STACK,),
+         optional=(P.S2_MASKS, P.S2_STACK_PRE), input_files=_fire_inputs, satellite_dependent=True,
+         produces=(P.FIRE_VECTORS, P.FIRE_SUMMARY, P.ACTIVE_FIRE),
+         may_produce=(P.ACTIVE_FIRE_AGREEMENT, P.ACTIVE_FIRE_ALGORITHM, P.BURNED_AREA, P.SMOKE, P.NDVI, P.NBR,
+                      P.NBR2, P.BAIS2, P.DNBR, P.RDNBR, P.DNBR_CLASS, P.FIRE_QUICKLOOK),
          description="active fire, burned area, smoke/plume, fire source, polygons, quicklooks"),
-]
-
+))

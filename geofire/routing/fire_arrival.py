@@ -1,16 +1,53 @@
-"""Fire arrival rasters -> closing times of road edges, and distances to the fire front."""
+"""Fire arrival rasters in routing: reading one onto the graph CRS, closing times of road edges,
+distances to the fire front."""
 
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 import numpy as np
 from numba import njit
 
-from geofire.grid import GeoGrid, sample_along_line
+from geofire.grid import GeoGrid, open_raster, reproject_array, sample_along_line
 
-__all__ = ["slot_closing_times", "closing_time", "fire_front_distance", "point_arrival_s"]
+__all__ = ["read_arrival_minutes", "slot_closing_times", "closing_time", "fire_front_distance", "point_arrival_s"]
+
+
+def read_arrival_minutes(path: str | os.PathLike[str], crs: Any) -> tuple[np.ndarray, GeoGrid]:
+    """A fire arrival raster as float32 minutes (NaN = never), on a grid in ``crs``.
+
+    Parameters
+    ----------
+    path
+        Arrival-time raster (minutes since the reference time; nodata or NaN = never).
+    crs
+        The road graph's CRS; a raster in another CRS is reprojected (nearest neighbour,
+        same cell size) onto a grid covering its extent.
+
+    Returns
+    -------
+    arrival : numpy.ndarray
+        float32 minutes, NaN where the fire never arrives.
+    grid : geofire.grid.GeoGrid
+        The grid of ``arrival``, in ``crs``.
+    """
+    from pyproj import CRS
+    from rasterio.warp import transform_bounds
+
+    with open_raster(path) as ds:
+        arrival = ds.read(1).astype("float32")
+        if ds.nodata is not None and not math.isnan(ds.nodata):
+            arrival[arrival == ds.nodata] = np.nan
+        grid = GeoGrid.from_dataset(ds)
+    target = CRS.from_user_input(crs)
+    if grid.crs == target:
+        return arrival, grid
+    # the arrival raster's extent, expressed in the graph's CRS
+    bounds = transform_bounds(grid.crs, target, *grid.bounds, densify_pts=21)
+    dst = GeoGrid.from_bounds(bounds, grid.cell_size, target)
+    return reproject_array(arrival, grid, dst, resampling="nearest"), dst
 
 
 def closing_time(arrival_min: np.ndarray, grid: GeoGrid, line: Any, *, spacing: float | None = None) -> float:

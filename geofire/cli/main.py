@@ -1,7 +1,7 @@
-"""Command line: thin commands over the library.
+"""The command table and :func:`main`.
 
 Exit codes: 0 done; 2 the user's input is wrong (GeofireError: the message says what and
-where); 1 anything else.
+where); 1 anything else; 130 interrupted.
 """
 
 from __future__ import annotations
@@ -10,18 +10,19 @@ import argparse
 import json
 import logging
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from geofire import __version__
+from geofire.cli import roads as roads_commands
+from geofire.cli import watch as watch_commands
+from geofire.cli.table import Command
 from geofire.errors import GeofireError
 
-log = logging.getLogger("geofire")
+__all__ = ["COMMANDS", "build_parser", "main"]
 
-#: Extra subcommands registered by stages/features: name -> (add_arguments, run) pairs.
-#: Each ``run(args) -> int`` returns an exit code.
-_EXTRA_COMMANDS: dict[str, tuple[str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = {}
+log = logging.getLogger("geofire")
 
 
 def _console(stderr: bool = False) -> Any:
@@ -134,7 +135,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
                 print(str(pr), file=sys.stderr)
         else:
             assert wf is not None
-            from geofire.workflow.runner import enabled_steps
+            from geofire.workflow.wiring import enabled_steps
 
             print(f"{path}: OK ({wf.name}: steps {', '.join(s.name for s in enabled_steps(wf)) or 'none'})")
     return 2 if bad else 0
@@ -155,7 +156,8 @@ def cmd_schema(args: argparse.Namespace) -> int:
 
 
 def cmd_info(args: argparse.Namespace) -> int:
-    from geofire.workflow.runner import ALL_STEPS, versions
+    from geofire.stages import ALL_STEPS
+    from geofire.workflow.runner import versions
 
     info = versions()
     try:
@@ -183,34 +185,10 @@ def cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
-# ---- parser ------------------------------------------------------------------------------------
+# ---- the command table -------------------------------------------------------------------------
 
 
-def register_command(name: str, help_text: str, add_arguments: Callable[[argparse.ArgumentParser], None],
-                     run: Callable[[argparse.Namespace], int]) -> None:
-    """Let a feature module add a subcommand (e.g. ``watch``) without the CLI importing it eagerly."""
-    _EXTRA_COMMANDS[name] = (help_text, add_arguments, run)
-
-
-def _load_optional_commands() -> None:
-    import importlib
-
-    for module in ("geofire.roads.cli", "geofire.workflow.watch_cli"):
-        try:
-            importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="geofire", description=__doc__.split("\n")[0] if __doc__ else None)
-    parser.add_argument("--version", action="version", version=f"geofire {__version__}")
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
-    parser.add_argument("-q", "--quiet", action="store_true", help="only errors")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    p = sub.add_parser("run", help="run workflow(s): outputs/NAME/<run id>/")
+def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("workflows", nargs="+", metavar="WORKFLOW.yaml")
     p.add_argument("--out", type=Path, default=None, help="output folder (replaces outputs/NAME)")
     p.add_argument("--force", action="store_true", help="rerun every step, ignoring the cache")
@@ -219,32 +197,60 @@ def build_parser() -> argparse.ArgumentParser:
                    help="serial (default) or dask: one task per AOI")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="Dask scheduler address (default: a LocalCluster)")
-    p.set_defaults(func=cmd_run)
 
-    p = sub.add_parser("validate", help="check workflow file(s); every problem as FILE:LINE: field: message")
+
+def _add_workflows_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("workflows", nargs="+", metavar="WORKFLOW.yaml")
-    p.set_defaults(func=cmd_validate)
 
-    p = sub.add_parser("schema", help="print the workflow JSON Schema (for editors)")
+
+def _add_schema_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", help="write to this file instead of stdout")
-    p.set_defaults(func=cmd_schema)
 
-    p = sub.add_parser("info", help="versions of geofire, GDAL, PROJ, torch")
+
+def _add_info_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=cmd_info)
 
-    p = sub.add_parser("synth", help="generate the synthetic demo inputs")
+
+def _add_synth_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("what", choices=["demo"])
     p.add_argument("--out", default="data/demo", help="folder (default data/demo)")
     p.add_argument("--seed", type=int, default=20220824)
     p.add_argument("--force", action="store_true")
-    p.set_defaults(func=cmd_synth)
 
-    _load_optional_commands()
-    for name, (help_text, add_arguments, run) in _EXTRA_COMMANDS.items():
-        p = sub.add_parser(name, help=help_text)
-        add_arguments(p)
-        p.set_defaults(func=run)
+
+#: Every subcommand, in the order ``geofire --help`` lists them.
+COMMANDS: tuple[Command, ...] = (
+    Command("run", "run workflow(s): outputs/NAME/<run id>/", _add_run_args, cmd_run),
+    Command("validate", "check workflow file(s) and their wiring; every problem as FILE:LINE: field: message",
+            _add_workflows_arg, cmd_validate),
+    Command("schema", "print the workflow JSON Schema (for editors)", _add_schema_args, cmd_schema),
+    Command("info", "versions of geofire, GDAL, PROJ, torch", _add_info_args, cmd_info),
+    Command("synth", "generate the synthetic demo inputs", _add_synth_args, cmd_synth),
+    *roads_commands.COMMANDS,
+    *watch_commands.COMMANDS,
+)
+
+
+def _verbosity_args(p: argparse.ArgumentParser, *, top: bool) -> None:
+    # accepted before and after the subcommand; below it they only override when given
+    kw: dict[str, Any] = {} if top else {"default": argparse.SUPPRESS}
+    p.add_argument("-v", "--verbose", action="count", help="more log output (-vv: debug)",
+                   **({"default": 0} if top else kw))
+    p.add_argument("-q", "--quiet", action="store_true", help="only errors", **({"default": False} if top else kw))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``geofire`` argument parser, one subparser per entry of :data:`COMMANDS`."""
+    parser = argparse.ArgumentParser(
+        prog="geofire", description="geofire: wildfire detection, fire spread and escape routes in map coordinates")
+    parser.add_argument("--version", action="version", version=f"geofire {__version__}")
+    _verbosity_args(parser, top=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for command in COMMANDS:
+        p = sub.add_parser(command.name, help=command.help, description=command.help)
+        _verbosity_args(p, top=False)
+        command.add_arguments(p)
+        p.set_defaults(func=command.run)
     return parser
 
 
@@ -261,7 +267,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 1
+        return 130
     except Exception as exc:  # unexpected: keep the traceback in the log, a short line for the user
         log.debug("unexpected error", exc_info=True)
         print(f"error (unexpected, please report): {type(exc).__name__}: {exc}", file=sys.stderr)
@@ -273,6 +279,3 @@ def main(argv: Sequence[str] | None = None) -> int:
             traceback.print_exc()
         return 1
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -10,22 +10,22 @@ Steps (in order):
   ``work/road_graph.gpkg`` (layers ``road_nodes``, ``road_edges``), ``work/road_graph_summary.json``,
   ``quicklooks/road_graph.png``.
 
-The work is done by :mod:`geofire.roads.pipeline`.
+The step functions are in :mod:`geofire.stages.roads_steps`; the work is done by
+:mod:`geofire.roads.pipeline`.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from geofire.workflow.base import InputPath, Section, Step
+from geofire import products as P
+from geofire.config import InputPath, Section, resolve_path
+from geofire.stages.contract import Stage, Step
 
-if TYPE_CHECKING:
-    from geofire.workflow.base import StepContext
-    from geofire.workflow.schema import Workflow
+__all__ = ["Config", "VectorRoads", "ConditionConfig", "GraphCleanup", "STAGE"]
 
 
 class VectorRoads(Section):
@@ -117,10 +117,7 @@ class Config(Section):
 
         if v == "classical" or is_bundled(v):
             return v
-        base = (info.context or {}).get("base_dir")
-        p = Path(v).expanduser()
-        if not p.is_absolute() and base is not None:
-            p = (Path(base) / p).resolve()
+        p = resolve_path(v, (info.context or {}).get("base_dir"))
         if (info.context or {}).get("check_files", True) and not p.exists():
             raise ValueError(f"model checkpoint not found: {p} (use 'bundled', 'bundled-uav', 'classical' or a "
                              "checkpoint path)")
@@ -142,115 +139,39 @@ class Config(Section):
         return self
 
 
-def _cfg(ctx: StepContext) -> Config:
-    cfg = ctx.workflow.roads
-    assert cfg is not None
-    return cfg
-
-
-def run_segmentation(ctx: StepContext) -> dict[str, Path]:
-    """Step ``roads``: ortho -> road probability, mask, UAV NDVI."""
-    from geofire.roads.pipeline import segment_ortho
-
-    cfg = _cfg(ctx)
-    assert cfg.ortho is not None
-    ctx.progress(f"segmenting roads in {cfg.ortho.name} ({cfg.model})")
-    return segment_ortho(
-        cfg.ortho, ctx.path("rasters/road_probability.tif"), ctx.path("rasters/road_mask.tif"),
-        ndvi_path=ctx.path("rasters/uav_ndvi.tif"), bands=cfg.bands, model=cfg.model, tile=cfg.tile,
-        overlap=cfg.overlap, tta=cfg.tta, threshold=cfg.threshold, batch_size=cfg.batch_size,
-        device=cfg.device, threads=cfg.threads, stretch=cfg.stretch,
-        progress=lambda f: ctx.progress(f"roads: {100 * f:.0f} %"),
-    )
-
-
-def _ndvi(ctx: StepContext, cfg: Config) -> tuple[Any, Any] | None:
-    from geofire.errors import InputDataError
-
-    src = cfg.ndvi_source
-    if src == "none":
-        return None
-    # read only the inputs this source uses: the runner keys the cache on what a step reads
-    uav = ctx.inputs.get("uav_ndvi") if src in ("uav", "auto") else None
-    s2 = ctx.inputs.get("s2_stack") if src == "s2" or (src == "auto" and uav is None) else None
-    if src == "auto":
-        src = "uav" if uav is not None else ("s2" if s2 is not None else "none")
-        if src == "none":
-            return None
-    if src == "uav":
-        if uav is None:
-            raise InputDataError("roads.ndvi_source is 'uav' but the ortho has no NIR band (no uav_ndvi); "
-                                 "name the bands with `bands:` or use ndvi_source: s2 / none")
-        from geofire.grid import GeoGrid, open_raster
-
-        with open_raster(uav) as ds:
-            return ds.read(1), GeoGrid.from_dataset(ds)
-    if s2 is None:
-        raise InputDataError("roads.ndvi_source is 's2' but the workflow has no satellite step (no s2_stack)")
-    from geofire.roads.condition import ndvi_from_s2_stack
-
-    grid = ctx.aoi.grid(ctx.workflow.resolution_m, ctx.workflow.margin_m)
-    return ndvi_from_s2_stack(s2, grid), grid
-
-
-def run_road_graph(ctx: StepContext) -> dict[str, Path]:
-    """Step ``road_graph``: mask and/or vectors -> rated road graph GeoPackage."""
-    from geofire.grid import atomic_output
-    from geofire.roads.condition import ConditionParams
-    from geofire.roads.pipeline import VectorOptions, build_road_graph
-
-    cfg = _cfg(ctx)
-    g = cfg.graph
-    gp = g.params()
-    c = cfg.condition
-    cp = ConditionParams(buffer_m=c.buffer_m, poor_median=c.poor_median, poor_p80=c.poor_p80,
-                         drive_factor_poor=c.drive_factor_poor, walk_speed_mps=c.walk_speed_mps,
-                         walk_factor_poor=c.walk_factor_poor)
-    vec = None
+def _files(cfg: Config) -> list[Path]:
+    files = [p for p in (cfg.ortho,) if p is not None]
     if cfg.vectors is not None:
-        v = cfg.vectors
-        clip = ctx.aoi.geometry.buffer(ctx.workflow.margin_m) if v.clip_to_aoi else None
-        vec = VectorOptions(v.path, highway_types=v.highway_types, default_speeds=dict(v.default_speeds_mps) or None,
-                            layer=v.layer, highway_field=v.highway_field, clip=clip)
-    ctx.progress("building the road graph")
-    path, summary = build_road_graph(
-        ctx.path("work/road_graph.gpkg"), ctx.aoi.crs, mask_path=ctx.inputs.get("road_mask"), vectors=vec,
-        graph_params=gp, merge_tolerance_m=g.merge_tolerance_m, ndvi=_ndvi(ctx, cfg), condition_params=cp,
-        quicklook_path=ctx.path("quicklooks/road_graph.png") if cfg.quicklook else None,
-        synthetic=ctx.workflow.synthetic, title=f"{ctx.workflow.name}: road graph by NDVI condition",
-    )
-    sp = ctx.path("work/road_graph_summary.json")
-    with atomic_output(sp) as tmp:
-        tmp.write_text(json.dumps(summary, indent=2))
-    out = {"road_graph": path, "road_graph_summary": sp}
-    if cfg.quicklook:
-        out["road_graph_quicklook"] = ctx.run_dir / "quicklooks/road_graph.png"
-    return out
+        files.append(cfg.vectors.path)
+    from geofire.errors import InputDataError
+    from geofire.roads.segment import bundled_weights_path, is_bundled
 
-
-def _files(wf: Workflow) -> list[Path]:
-    c = wf.roads
-    if c is None:
-        return []
-    files = [p for p in (c.ortho,) if p is not None]
-    if c.vectors is not None:
-        files.append(c.vectors.path)
-    from geofire.roads.segment import BUNDLED_MODELS, is_bundled
-
-    if c.ortho is not None and is_bundled(c.model):
-        w = Path(__file__).resolve().parents[2] / "roads" / "weights" / BUNDLED_MODELS[c.model]
-        if w.exists():  # new weights -> new cache key
-            files.append(w)
-    elif c.model != "classical" and not is_bundled(c.model):
-        files.append(Path(c.model))
+    if cfg.ortho is not None and is_bundled(cfg.model):
+        try:
+            files.append(bundled_weights_path(cfg.model))  # new weights -> new cache key
+        except InputDataError:
+            pass  # missing weights: the roads step says so
+    elif cfg.model != "classical" and not is_bundled(cfg.model):
+        files.append(Path(cfg.model))
     return files
 
 
-STEPS: list[Step] = [
-    Step("roads", run_segmentation, sections=("roads",), input_files=_files,
-         enabled=lambda wf: wf.roads is not None and wf.roads.ortho is not None,
+def _segmentation_outputs(cfg: Config) -> tuple[str, ...]:
+    return (P.ROAD_PROBABILITY, P.ROAD_MASK)
+
+
+def _graph_outputs(cfg: Config) -> tuple[str, ...]:
+    return (P.ROAD_GRAPH, P.ROAD_GRAPH_SUMMARY, *((P.ROAD_GRAPH_QUICKLOOK,) if cfg.quicklook else ()))
+
+
+_STEPS = "geofire.stages.roads_steps"
+
+STAGE = Stage("roads", Config, (
+    Step("roads", f"{_STEPS}:run_segmentation", section="roads", input_files=_files,
+         enabled=lambda cfg: cfg is not None and cfg.ortho is not None,
+         produces=_segmentation_outputs, may_produce=(P.UAV_NDVI,),
          description="UAV ortho -> road probability, road mask, UAV NDVI (D-LinkNet or classical)"),
-    Step("road_graph", run_road_graph, sections=("roads",), optional=("road_mask", "uav_ndvi", "s2_stack"),
-         input_files=_files, enabled=lambda wf: wf.roads is not None,
+    Step("road_graph", f"{_STEPS}:run_road_graph", section="roads",
+         optional=(P.ROAD_MASK, P.UAV_NDVI, P.S2_STACK), input_files=_files, produces=_graph_outputs,
          description="mask/vectors -> merged road graph rated by NDVI (work/road_graph.gpkg)"),
-]
+))

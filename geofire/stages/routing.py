@@ -1,0 +1,121 @@
+"""Workflow stage 'routing': escape routes on the road graph ahead of the predicted fire.
+
+Step ``routing`` reads the road graph (``road_graph`` from the road_graph step, or the
+section's own ``road_vectors``), the fire arrival raster (``fire_arrival`` or the chosen
+ensemble quantile) and the start points / shelters of the section, and writes
+``routes.geojson`` (RFC 7946), ``work/routing.gpkg`` (layers ``routes``, ``shelters``,
+``trigger_points``, ``evacuees``), ``work/routing_summary.json`` and
+``quicklooks/routes.png``. The step function is in :mod:`geofire.stages.routing_steps`; the
+work is done by :mod:`geofire.routing`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+from pydantic import AwareDatetime, Field, model_validator
+
+from geofire import products as P
+from geofire.config import InputPath, Section
+from geofire.stages.contract import Stage, Step
+
+__all__ = ["Config", "PointSpec", "STAGE"]
+
+
+class PointSpec(Section):
+    """A start point or shelter: lon/lat (WGS 84) or x/y (the workflow's processing CRS)."""
+
+    id: str = Field(description="Identifier (appears in routes as start_id / shelter_id)")
+    name: str = Field("", description="Human-readable name")
+    lon: float | None = Field(None, ge=-180, le=180, description="Longitude, degrees (WGS 84)")
+    lat: float | None = Field(None, ge=-90, le=90, description="Latitude, degrees (WGS 84)")
+    x: float | None = Field(None, description="Easting in the processing CRS (metres)")
+    y: float | None = Field(None, description="Northing in the processing CRS (metres)")
+    depart: AwareDatetime | None = Field(
+        None, description="Start points only: departure time of this evacuee (default: the section's departure)")
+
+    @model_validator(mode="after")
+    def _one_position(self) -> PointSpec:
+        ll = self.lon is not None and self.lat is not None
+        xy = self.x is not None and self.y is not None
+        if ll == xy:
+            raise ValueError(f"point {self.id!r}: give either lon+lat or x+y (exactly one pair)")
+        return self
+
+
+class Config(Section):
+    """The `routing` section of a workflow."""
+
+    mode: Literal["walk", "drive"] = Field("drive", description="Travel mode: sets the speed table")
+    speeds_mps: dict[str, float] = Field(
+        default_factory=dict,
+        description="Speed (m/s) per road condition label (good, poor, unknown...) for edges without their "
+        "own speed, overriding the mode's defaults (walk: good 1.34, poor 0.9, unknown 1.2; drive: good "
+        "16.7, poor 6.9, unknown 11.1)")
+    use_edge_speed: bool = Field(
+        True, description="Use each edge's own speed for the mode (speed_mps / walk_speed_mps from the roads "
+        "stage, condition-adjusted); false: the speeds_mps table for every edge")
+    departure: AwareDatetime | None = Field(None, description="Departure time (default: the workflow's reference_time)")
+    safety_margin_s: float = Field(
+        600.0, ge=0, description="Required time between leaving an edge and the fire reaching it, s")
+    arrival_raster: Literal["fire_arrival", "fire_arrival_p10", "fire_arrival_p50", "fire_arrival_p90"] = Field(
+        "fire_arrival", description="Which arrival raster of the fire_spread step closes the roads (an early "
+        "quantile such as fire_arrival_p10 is the cautious choice)")
+    sample_spacing_m: float | None = Field(
+        None, gt=0, description="Sampling step along edges for closing times (default: half a pixel)")
+    starts: list[PointSpec] = Field(default_factory=list, description="Evacuees' start positions")
+    starts_file: InputPath | None = Field(None, description="Point file with more start positions")
+    shelters: list[PointSpec] = Field(default_factory=list, description="Shelters / safe destinations")
+    shelters_file: InputPath | None = Field(None, description="Point file with more shelters")
+    id_field: str = Field("id", description="Attribute holding the point id in starts_file/shelters_file")
+    name_field: str = Field("name", description="Attribute holding the point name in the point files")
+    alternatives: int = Field(3, ge=1, le=10, description="Routes per evacuee (1 = only the fastest)")
+    max_overlap: float = Field(0.7, ge=0, le=1, description="Max shared length fraction of an alternative with a better route")
+    penalty: float = Field(1.5, gt=1, description="Cost factor on used edges when searching alternatives")
+    road_vectors: InputPath | None = Field(
+        None, description="Road vector file (OSM .pbf, GeoJSON, GPKG) to build the graph from when the "
+        "workflow has no road_graph step")
+    max_snap_distance_m: float = Field(
+        2000.0, gt=0, description="A point farther than this from every road is an error")
+    quicklook: bool = Field(True, description="Write quicklooks/routes.png")
+
+    @model_validator(mode="after")
+    def _need_points(self) -> Config:
+        if not self.shelters and self.shelters_file is None:
+            raise ValueError("routing needs shelters: give `shelters` or `shelters_file`")
+        if not self.starts and self.starts_file is None:
+            raise ValueError("routing needs start points: give `starts` or `starts_file`")
+        ids = [p.id for p in self.shelters]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"shelter ids must be unique, got {ids}")
+        ids = [p.id for p in self.starts]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"start ids must be unique, got {ids}")
+        return self
+
+
+def _files(cfg: Config) -> list[Path]:
+    return [p for p in (cfg.starts_file, cfg.shelters_file, cfg.road_vectors) if p is not None]
+
+
+def _needs(cfg: Config) -> tuple[str, ...]:
+    return (cfg.arrival_raster,)
+
+
+def _outputs(cfg: Config) -> tuple[str, ...]:
+    return (P.ROUTES_GEOJSON, P.ROUTING_VECTORS, P.ROUTING_SUMMARY, *((P.ROUTING_QUICKLOOK,) if cfg.quicklook else ()))
+
+
+STAGE = Stage("routing", Config, (
+    Step(
+        name="routing",
+        run="geofire.stages.routing_steps:run_routing",
+        section="routing",
+        needs=_needs,
+        optional=(P.ROAD_GRAPH,),
+        input_files=_files,
+        produces=_outputs,
+        description="time-dependent escape routes ahead of the fire (routes.geojson, routing.gpkg)",
+    ),
+))
