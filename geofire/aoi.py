@@ -39,7 +39,17 @@ def to_crs(geom: BaseGeometry, src: Any, dst: Any) -> BaseGeometry:
 
 @dataclass(frozen=True)
 class AOI:
-    """An area of interest: ``geometry`` in ``crs`` (the processing CRS, projected, metres)."""
+    """An area of interest: ``geometry`` in ``crs`` (the processing CRS, projected, metres).
+
+    Parameters
+    ----------
+    geometry
+        The area, in ``crs`` coordinates (metres).
+    crs
+        The processing CRS; projected, metric.
+    name
+        Label used in messages and output names.
+    """
 
     geometry: BaseGeometry
     crs: CRS
@@ -51,10 +61,35 @@ class AOI:
         return (minx, miny, maxx, maxy)
 
     def lonlat(self) -> BaseGeometry:
+        """The AOI geometry in WGS 84 longitude/latitude.
+
+        Returns
+        -------
+        BaseGeometry
+            ``geometry`` reprojected to EPSG:4326 (x = longitude, y = latitude, degrees).
+        """
         return to_crs(self.geometry, self.crs, WGS84)
 
     def grid(self, resolution: float, margin: float = 0.0) -> GeoGrid:
-        """North-up processing grid over the AOI bounds (+ margin), snapped to ``resolution``."""
+        """North-up processing grid over the AOI bounds (+ margin), snapped to ``resolution``.
+
+        Parameters
+        ----------
+        resolution
+            Square pixel size, metres (CRS units).
+        margin
+            Distance added on every side of the AOI bounds, metres.
+
+        Returns
+        -------
+        GeoGrid
+            Grid in ``crs`` whose origin is aligned to a multiple of ``resolution``.
+
+        Raises
+        ------
+        ConfigError
+            If the AOI plus margin has no area (a point or an axis-parallel line).
+        """
         minx, miny, maxx, maxy = self.bounds
         if not (maxx - minx + 2 * margin > 0 and maxy - miny + 2 * margin > 0):
             raise ConfigError(
@@ -68,8 +103,32 @@ def load_aoi(source: str | os.PathLike[str] | BaseGeometry, *, crs: Any = None, 
     """Load an AOI from a vector file (GeoJSON, GeoPackage, anything pyogrio reads), a WKT
     string, or a shapely geometry; all its features are dissolved into one geometry.
 
-    ``source_crs`` is the CRS of WKT/shapely input (default lon/lat). ``crs`` is the processing
-    CRS; default: the UTM zone of the AOI's centroid.
+    Parameters
+    ----------
+    source
+        A vector file path, a WKT string or a shapely geometry. Invalid geometries are repaired
+        with ``shapely.make_valid``.
+    crs
+        The processing CRS (anything ``pyproj.CRS.from_user_input`` accepts); must be
+        projected. Default: the WGS 84 / UTM zone of the AOI's centroid.
+    source_crs
+        CRS of WKT or shapely input (default lon/lat, EPSG:4326); files carry their own.
+    name
+        Label of the AOI; default: the file stem, or ``"aoi"``.
+
+    Returns
+    -------
+    AOI
+        The dissolved geometry reprojected to the processing CRS.
+
+    Raises
+    ------
+    InputDataError
+        If the file is missing, unreadable or has no features, the text is neither a file nor
+        WKT, or the geometry is empty.
+    CRSError
+        If the file has no CRS, ``crs`` is not projected, or the centroid is not a lon/lat
+        position.
     """
     geom, src_crs = _read_geometry(source, source_crs)
     if geom.is_empty:

@@ -50,7 +50,27 @@ def _as_crs(crs: Any) -> CRS:
 @dataclass(frozen=True)
 class GeoGrid:
     """A raster grid in map coordinates: ``height`` x ``width`` pixels, an affine ``transform``
-    (north-up or not) and a ``crs``."""
+    (north-up or not) and a ``crs``.
+
+    Parameters
+    ----------
+    width
+        Number of columns, > 0.
+    height
+        Number of rows, > 0.
+    transform
+        Affine map from (col, row) of pixel corners to map coordinates (CRS units).
+    crs
+        Coordinate reference system (anything ``pyproj.CRS.from_user_input`` accepts; stored
+        as a ``pyproj.CRS``).
+
+    Raises
+    ------
+    ValueError
+        If ``width`` or ``height`` is not positive.
+    CRSError
+        If ``crs`` is missing or unknown.
+    """
 
     width: int
     height: int
@@ -69,7 +89,29 @@ class GeoGrid:
     ) -> GeoGrid:
         """North-up grid covering ``bounds`` = (minx, miny, maxx, maxy) at square ``resolution``.
         With ``snap`` the origin is aligned to a multiple of the resolution, so grids of the
-        same resolution built from overlapping AOIs share pixel edges."""
+        same resolution built from overlapping AOIs share pixel edges.
+
+        Parameters
+        ----------
+        bounds
+            (minx, miny, maxx, maxy) in ``crs`` units.
+        resolution
+            Square pixel size in ``crs`` units, > 0.
+        crs
+            Coordinate reference system of ``bounds``.
+        snap
+            Grow the bounds outwards to multiples of ``resolution``.
+
+        Returns
+        -------
+        GeoGrid
+            The north-up grid.
+
+        Raises
+        ------
+        ValueError
+            If the bounds are empty or ``resolution`` is not positive.
+        """
         minx, miny, maxx, maxy = (float(b) for b in bounds)
         if not (maxx > minx and maxy > miny):
             raise ValueError(f"empty bounds {bounds}")
@@ -85,13 +127,48 @@ class GeoGrid:
 
     @classmethod
     def from_dataset(cls, ds: Any) -> GeoGrid:
-        """Grid of an open rasterio dataset."""
+        """Grid of an open rasterio dataset.
+
+        Parameters
+        ----------
+        ds
+            An open ``rasterio`` dataset (reader or writer).
+
+        Returns
+        -------
+        GeoGrid
+            The dataset's width, height, transform and CRS.
+
+        Raises
+        ------
+        CRSError
+            If the dataset has no CRS.
+        """
         if ds.crs is None:
             raise CRSError(f"{ds.name}: the raster has no CRS; assign one (gdal_edit.py -a_srs) first")
         return cls(ds.width, ds.height, ds.transform, CRS.from_user_input(ds.crs))
 
     @classmethod
     def from_file(cls, path: str | os.PathLike[str]) -> GeoGrid:
+        """Grid of a raster file.
+
+        Parameters
+        ----------
+        path
+            Raster file (anything GDAL reads, or a ``/vsi...`` path).
+
+        Returns
+        -------
+        GeoGrid
+            The file's width, height, transform and CRS.
+
+        Raises
+        ------
+        InputDataError
+            If the file is missing or not a raster.
+        CRSError
+            If the raster has no CRS.
+        """
         with open_raster(path) as ds:
             return cls.from_dataset(ds)
 
@@ -201,7 +278,25 @@ class GeoGrid:
 
 
 def open_raster(path: str | os.PathLike[str], **kwargs: Any) -> Any:
-    """``rasterio.open`` with an error that names the file instead of a GDAL traceback."""
+    """``rasterio.open`` with an error that names the file instead of a GDAL traceback.
+
+    Parameters
+    ----------
+    path
+        Raster file, or a GDAL ``/vsi...`` path (not checked for existence).
+    **kwargs
+        Passed on to ``rasterio.open`` (e.g. ``mode``, ``driver``).
+
+    Returns
+    -------
+    Any
+        The open ``rasterio`` dataset; use it as a context manager.
+
+    Raises
+    ------
+    InputDataError
+        If the file does not exist or GDAL cannot read it.
+    """
     p = os.fspath(path)
     if not p.startswith("/vsi") and not Path(p).exists():
         raise InputDataError(f"{p}: file not found. Check the path (relative paths are resolved from the workflow file).")
@@ -246,6 +341,36 @@ def write_raster(
 
     With ``cog`` (default) the file is a Cloud-Optimized GeoTIFF (internal tiles, overviews,
     DEFLATE + predictor); float rasters use NaN as nodata unless told otherwise.
+
+    Parameters
+    ----------
+    path
+        Output GeoTIFF; its folder is created, an existing file is replaced.
+    data
+        (rows, cols) or (bands, rows, cols) array matching ``grid.shape``; booleans are
+        written as uint8.
+    grid
+        Grid (transform and CRS) of ``data``.
+    nodata
+        Nodata value; default NaN for float arrays, none otherwise.
+    descriptions
+        Band descriptions, one per band.
+    tags
+        Dataset metadata tags (values written as strings).
+    cog
+        Write a Cloud-Optimized GeoTIFF; otherwise a plain (tiled when >= 256 px) GeoTIFF.
+    overview_resampling
+        GDAL resampling of the COG overviews.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        If the array shape does not match the grid.
     """
     arr = np.asarray(data)
     if arr.ndim == 2:
@@ -312,7 +437,30 @@ def reproject_array(
     dst_nodata: float | None = None,
     dtype: str | None = None,
 ) -> np.ndarray:
-    """Resample/reproject a 2-D or 3-D array from one grid onto another (GDAL warp)."""
+    """Resample/reproject a 2-D or 3-D array from one grid onto another (GDAL warp).
+
+    Parameters
+    ----------
+    src
+        (rows, cols) or (bands, rows, cols) array on ``src_grid``.
+    src_grid
+        Grid of ``src``.
+    dst_grid
+        Target grid.
+    resampling
+        GDAL resampling method (a ``Resampling`` or its name, e.g. ``"nearest"``).
+    src_nodata
+        Nodata value of ``src``; default none.
+    dst_nodata
+        Fill of target pixels with no source data; default NaN for float outputs, 0 otherwise.
+    dtype
+        Output dtype; default the dtype of ``src``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The array on ``dst_grid``, with as many dimensions as ``src``.
+    """
     if isinstance(resampling, str):
         resampling = Resampling[resampling]
     a = np.asarray(src)
@@ -340,7 +488,32 @@ def read_to_grid(
     dtype: str = "float32",
 ) -> np.ndarray:
     """Read a raster file onto ``grid`` (reading only the window it needs; warping if the CRS
-    or resolution differ). Returns (bands, rows, cols), nodata as NaN for float dtypes."""
+    or resolution differ). Returns (bands, rows, cols), nodata as NaN for float dtypes.
+
+    Parameters
+    ----------
+    path
+        Raster file.
+    grid
+        Target grid.
+    bands
+        1-based band indices to read; default all bands.
+    resampling
+        GDAL resampling method (a ``Resampling`` or its name).
+    dtype
+        Output dtype.
+
+    Returns
+    -------
+    numpy.ndarray
+        (bands, rows, cols) array on ``grid``; the file's nodata and pixels outside it are NaN
+        for float dtypes, 0 otherwise.
+
+    Raises
+    ------
+    InputDataError
+        If the file is missing or not a raster.
+    """
     if isinstance(resampling, str):
         resampling = Resampling[resampling]
     with open_raster(path) as ds:
@@ -367,7 +540,32 @@ def sample_along_line(
     """Sample a 2-D raster at points every ``spacing`` map units along a shapely line (ends
     included; default spacing = half a pixel, so no pixel the line crosses is skipped).
     Nearest-pixel values; points outside the grid give NaN. With ``reducer`` ('min', 'max',
-    'median', 'mean') returns the NaN-aware reduction instead of the samples."""
+    'median', 'mean') returns the NaN-aware reduction instead of the samples.
+
+    Parameters
+    ----------
+    array
+        2-D raster on ``grid``.
+    grid
+        Grid of ``array``.
+    line
+        Shapely LineString in the grid's CRS.
+    spacing
+        Distance between samples, map units; default half a pixel.
+    reducer
+        ``"min"``, ``"max"``, ``"median"`` or ``"mean"``; default none (return all samples).
+
+    Returns
+    -------
+    numpy.ndarray or float
+        Float64 samples along the line, or, with ``reducer``, their NaN-aware reduction (NaN
+        when every sample is NaN).
+
+    Raises
+    ------
+    ValueError
+        If ``reducer`` is not one of the names above.
+    """
     step = spacing or grid.cell_size / 2.0
     length = float(line.length)
     n = max(2, int(math.ceil(length / step)) + 1)
