@@ -120,8 +120,35 @@ GDAL_CACHE_MB = 256
 
 def ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_path: str | Path, **kwargs: Any) -> Scene:
     """Read ``bands`` (default: all present) of ``source`` onto ``grid`` block by block and
-    write the stack and mask files (see :func:`_ingest` for the keywords), with GDAL's block
-    cache bounded to :data:`GDAL_CACHE_MB`."""
+    write the stack and mask files, with GDAL's block cache bounded to :data:`GDAL_CACHE_MB`.
+
+    Parameters
+    ----------
+    source
+        The opened scene (:func:`geofire.sentinel2.readers.open_source`).
+    grid
+        Processing grid the bands are resampled onto.
+    stack_path
+        Output float32 reflectance stack, one band per Sentinel-2 band, in band order.
+    masks_path
+        Output uint8 mask codes (from SCL when present, else from the bands).
+    **kwargs
+        ``bands`` (band names, default all present), ``block`` (block size in pixels, default
+        1024), ``resampling`` (GDAL resampling name, default ``"bilinear"``), ``progress``
+        (callable given a message per block) and ``extra_tags`` (added to the stack's tags).
+
+    Returns
+    -------
+    Scene
+        Metadata and grid of the ingested scene *without pixels*; read the files for them.
+
+    Raises
+    ------
+    MissingBandsError
+        If a requested band is not in ``source``.
+    InputDataError
+        If the scene has no valid pixel on ``grid``.
+    """
     import rasterio
 
     with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):

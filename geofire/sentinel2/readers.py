@@ -100,6 +100,33 @@ def open_source(
     10000 and the baseline offset when the file says its baseline, else offset 0; float data
     at most 1.5 are reflectance). ``sensing_time`` fills in a time the file does not carry.
     ``item_id`` picks one item of a STAC catalog (default: the latest).
+
+    Parameters
+    ----------
+    path
+        A .SAFE folder or .zip, an ``MTD_MSIL1C/2A.xml``, a folder of band GeoTIFFs, a
+        multi-band GeoTIFF/ENVI file or a STAC item/catalog JSON.
+    band_names
+        Band names (e.g. ``"B04"``) of a multi-band file, in band order.
+    dn_scale
+        Quantification value: reflectance = (DN + ``dn_offset``) / ``dn_scale``.
+    dn_offset
+        DN offset (the processing-baseline offset, e.g. -1000).
+    sensing_time
+        Sensing time (UTC) to use when the input does not carry one.
+    item_id
+        ID of the STAC item to open from a catalog.
+
+    Returns
+    -------
+    SceneSource
+        The bands found (by name), the SCL layer if any, and the scene metadata.
+
+    Raises
+    ------
+    InputDataError
+        If ``path`` does not exist, is not a recognised Sentinel-2 input, or holds no
+        Sentinel-2 band.
     """
     p = Path(os.fspath(path)).expanduser()
     if not p.exists():
