@@ -35,6 +35,22 @@ __all__ = ["apls", "APLSResult"]
 
 @dataclass
 class APLSResult:
+    """APLS score and its two one-way terms (all in 0-1, 1 = identical path lengths).
+
+    Parameters
+    ----------
+    apls
+        Harmonic mean of ``gt_to_prop`` and ``prop_to_gt`` (0 if either is 0).
+    gt_to_prop
+        ``C(gt -> prop)``: ground-truth paths measured on the proposal.
+    prop_to_gt
+        ``C(prop -> gt)``: proposal paths measured on the ground truth.
+    n_pairs_gt
+        Number of ground-truth control-point pairs scored.
+    n_pairs_prop
+        Number of proposal control-point pairs scored.
+    """
+
     apls: float
     gt_to_prop: float
     prop_to_gt: float
@@ -42,6 +58,14 @@ class APLSResult:
     n_pairs_prop: int
 
     def as_dict(self) -> dict[str, float]:
+        """The result as a flat dictionary for reports.
+
+        Returns
+        -------
+        dict of str to float
+            ``apls``, ``apls_gt_onto_prop``, ``apls_prop_onto_gt``, ``pairs_gt`` and
+            ``pairs_prop``.
+        """
         return {"apls": self.apls, "apls_gt_onto_prop": self.gt_to_prop, "apls_prop_onto_gt": self.prop_to_gt,
                 "pairs_gt": self.n_pairs_gt, "pairs_prop": self.n_pairs_prop}
 
@@ -200,7 +224,36 @@ def _one_way(gt_lines: list[Any], prop_lines: list[Any], *, spacing: float, snap
 
 def apls(G_gt: nx.MultiDiGraph, G_prop: nx.MultiDiGraph, *, spacing_m: float = 50.0, snap_m: float = 4.0,
          min_path_m: float = 10.0, max_sources: int | None = 1000, seed: int = 0) -> APLSResult:
-    """APLS of ``G_prop`` against ``G_gt`` (both in the same projected CRS, metres)."""
+    """APLS of ``G_prop`` against ``G_gt`` (both in the same projected CRS, metres).
+
+    Parameters
+    ----------
+    G_gt
+        Ground-truth road graph.
+    G_prop
+        Proposed road graph.
+    spacing_m
+        Spacing of control points along edges, metres.
+    snap_m
+        Largest distance at which a control point is snapped onto the other graph, metres.
+    min_path_m
+        Shortest ground path length of a scored pair, metres.
+    max_sources
+        Number of control points sampled as path sources; None uses all.
+    seed
+        Seed of the source sample.
+
+    Returns
+    -------
+    APLSResult
+        The score and its one-way terms (NaN when the ground truth has no scorable pair and
+        the proposal has no edge).
+
+    Raises
+    ------
+    CRSError
+        If both graphs name a CRS and they differ.
+    """
     from pyproj import CRS
 
     from geofire.errors import CRSError

@@ -191,6 +191,16 @@ def write_graph(G: nx.MultiDiGraph, path: str | os.PathLike[str]) -> Path:
         names the CRS (string, EPSG int or ``pyproj.CRS``).
     path
         Output ``.gpkg``; replaced atomically (a failed write leaves the old file intact).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    InputDataError
+        If a node has no ``x``/``y`` coordinates.
     """
     import geopandas as gpd
     import pyogrio
@@ -296,7 +306,21 @@ def read_graph(path: str | os.PathLike[str]) -> nx.MultiDiGraph:
     """Read a road graph GeoPackage written by :func:`write_graph` (or any GeoPackage with
     ``road_nodes`` [osmid, x, y] and ``road_edges`` [u, v, key, geometry] layers).
 
-    Returns an ``nx.MultiDiGraph`` with ``graph["crs"]`` set.
+    Parameters
+    ----------
+    path
+        Road graph ``.gpkg``.
+
+    Returns
+    -------
+    networkx.MultiDiGraph
+        The graph with its node and edge attributes (``geometry`` as shapely LineStrings)
+        and ``graph["crs"]`` set.
+
+    Raises
+    ------
+    InputDataError
+        If the file is missing or lacks a layer or a required column.
     """
     import shapely
 

@@ -83,7 +83,55 @@ def segment_ortho(
     """Segment roads in an ortho (``model``: ``"bundled"``, ``"classical"`` or a checkpoint
     path) and write probability, mask and (with a NIR band) NDVI rasters. ``stretch``:
     ``"auto"`` (1-99 % percentile stretch, what the bundled model was trained with) or
-    ``"none"`` (8-bit data fed as is, like the DeepGlobe reference code)."""
+    ``"none"`` (8-bit data fed as is, like the DeepGlobe reference code).
+
+    Parameters
+    ----------
+    ortho
+        UAV orthomosaic GeoTIFF (RGB, optionally NIR).
+    probability_path
+        Output road probability raster (0-1), on the ortho's grid.
+    mask_path
+        Output binary road mask raster, on the ortho's grid.
+    ndvi_path
+        Output NDVI raster, written only when the ortho has red and NIR bands.
+    bands
+        Band names in file order (e.g. ``["red", "green", "blue", "nir"]``); default: see
+        :func:`resolve_bands`.
+    model
+        ``"bundled"`` (the shipped network), ``"classical"`` (no network) or a checkpoint path.
+    tile
+        Inference tile size, pixels (at least 1024 for ``"classical"``).
+    overlap
+        Overlap between tiles, pixels (at least 128 for ``"classical"``).
+    tta
+        Average predictions over the 8 flips and rotations of each tile (test-time
+        augmentation).
+    threshold
+        Probability above which a pixel is road.
+    batch_size
+        Tiles per network forward pass.
+    device
+        ``"auto"``, ``"cpu"`` or a torch device such as ``"cuda"``.
+    threads
+        CPU threads for inference; default the library's choice.
+    stretch
+        ``"auto"`` or ``"none"``, see above.
+    progress
+        Callable given the fraction done (0-1).
+
+    Returns
+    -------
+    dict of str to Path
+        ``road_probability`` and ``road_mask`` paths, plus ``uav_ndvi`` when written.
+
+    Raises
+    ------
+    ConfigError
+        If ``stretch`` is unknown or ``bands`` does not match the band count.
+    InputDataError
+        If the ortho lacks red, green and blue bands, or the bands the model takes.
+    """
     from geofire.grid import GeoGrid
     from geofire.roads.condition import write_ndvi_raster
     from geofire.roads.infer import predict_raster
@@ -158,6 +206,25 @@ def mask_on_metric_grid(mask_path: str | os.PathLike[str], crs: Any) -> tuple[np
 
 @dataclass
 class VectorOptions:
+    """Road vector input of :func:`build_road_graph` (see
+    :func:`geofire.roads.vector.graph_from_vectors`).
+
+    Parameters
+    ----------
+    path
+        ``.osm.pbf`` / ``.osm`` or any GDAL line layer (GeoJSON, GPKG...).
+    highway_types
+        Road classes to keep (OSM ``highway`` values); default the library's list.
+    default_speeds
+        ``{highway: m/s}`` overriding the default speeds (key ``default`` for unknown classes).
+    layer
+        Layer to read; default ``lines`` for OSM, the first layer otherwise.
+    highway_field
+        Column holding the road class in generic files; default ``highway`` if present.
+    clip
+        Shapely geometry in the graph CRS: keep only the parts of roads inside it.
+    """
+
     path: Path
     highway_types: Sequence[str] | None = None
     default_speeds: dict[str, float] | None = None
@@ -180,7 +247,49 @@ def build_road_graph(
     synthetic: bool = False,
     title: str = "",
 ) -> tuple[Path, dict[str, Any]]:
-    """Road graph from a mask and/or vectors, rated by NDVI, written with ``write_graph``."""
+    """Road graph from a mask and/or vectors, rated by NDVI, written with ``write_graph``.
+
+    Where both are given, the vector network wins and segmented roads it lacks are added
+    (:func:`geofire.roads.merge.merge_graphs`).
+
+    Parameters
+    ----------
+    out_path
+        Output road graph GeoPackage.
+    crs
+        Graph CRS (projected, metres).
+    mask_path
+        Road mask raster (from :func:`segment_ortho`).
+    vectors
+        Road vector input.
+    graph_params
+        Skeletonisation settings (:class:`geofire.roads.skeleton.GraphParams`); default theirs.
+    merge_tolerance_m
+        Distance within which a segmented road is the same road as a vector one, metres.
+    ndvi
+        (NDVI array, its GeoGrid) used to rate road condition; without it every edge is
+        ``unknown``.
+    condition_params
+        Condition thresholds (:class:`geofire.roads.condition.ConditionParams`); default theirs.
+    quicklook_path
+        Output PNG of the graph coloured by condition.
+    synthetic
+        Mark the graph (and quicklook) as built from synthetic input.
+    title
+        Quicklook title.
+
+    Returns
+    -------
+    tuple of (Path, dict)
+        The written graph and a summary: ``nodes``, ``edges``, ``length_km``,
+        ``components``, ``conditions`` (edge count per condition) and
+        ``length_km_by_source``.
+
+    Raises
+    ------
+    ConfigError
+        If neither ``mask_path`` nor ``vectors`` is given.
+    """
     from geofire.roads.condition import assess_condition
     from geofire.roads.graph_io import write_graph
     from geofire.roads.merge import merge_graphs, physical_edges, reproject_graph
