@@ -38,7 +38,46 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class FireParams:
-    """Plain parameters of the fire products (the workflow's ``satellite`` section maps onto it)."""
+    """Plain parameters of the fire products (the workflow's ``satellite`` section maps onto it).
+
+    Parameters
+    ----------
+    algorithms : list of str
+        Active-fire algorithms to run (:data:`geofire.fire.active.ALGORITHMS`); those whose
+        bands the stack lacks are skipped with a warning.
+    primary : str
+        ``vote`` (a pixel is fire where at least ``min_votes`` algorithms agree) or one of
+        ``algorithms``: the mask behind ``active_fire``.
+    min_votes : int
+        Votes a pixel needs with ``primary="vote"`` (lowered to the number of algorithms that run).
+    biome : str
+        Biome of the Hu et al. (2021) coefficients.
+    nir_band : str
+        NIR band of NBR and the active-fire tests (``B8A`` or ``B08``).
+    saturation : float
+        Reflectance at and above which a band counts as saturated (unitless surface
+        reflectance; DN 65535 is about 6.45).
+    burned_method : str
+        ``auto``, ``dnbr``, ``nbr2`` or ``nbr`` (:mod:`geofire.fire.burned`).
+    burned_threshold : float or None
+        Index threshold of the burned area; None: the method's literature default.
+    mmu_m2 : float
+        Minimum mapping unit of the burned area (m²): smaller patches and holes are removed.
+    smoke_enabled : bool
+        Compute the smoke mask and the plume direction.
+    plume_attach_m : float
+        Smoke within this distance of the fire source (m) belongs to its plume.
+    cluster_gap_px : int
+        Fire pixels up to this many pixels apart form one cluster.
+    min_polygon_area_m2 : float
+        Smallest polygon kept in the active-fire and burned-area layers (m²).
+    block : int
+        Block size of the block-by-block processing (pixels per side).
+    quicklooks : bool
+        Write the four quicklook views.
+    synthetic : bool
+        The inputs are synthetic (recorded in the summary, stamped on the quicklooks).
+    """
 
     algorithms: list[str] = field(default_factory=lambda: ["sentinel_hub", "hu2021", "liu2021", "murphy2016"])
     primary: str = "vote"
@@ -60,6 +99,22 @@ class FireParams:
 
 @dataclass
 class FireOutputs:
+    """What :func:`compute_fire_products` made.
+
+    Parameters
+    ----------
+    rasters : dict of str to Path
+        Logical raster name (file stem) -> COG path.
+    vectors : dict of str to GeoDataFrame
+        Layer name -> features in the stack's CRS.
+    summary : dict
+        The scene summary (``fire_summary.json``).
+    quicklooks : dict of str to Path
+        View name -> PNG path.
+    clusters : list of FireCluster
+        Fire clusters, strongest first.
+    """
+
     rasters: dict[str, Path]
     vectors: dict[str, Any]  # layer name -> GeoDataFrame
     summary: dict[str, Any]
@@ -87,21 +142,7 @@ def _crop(a: np.ndarray, core: Window, padded: Window) -> np.ndarray:
     return a[r0:r0 + int(core.height), c0:c0 + int(core.width)]
 
 
-def compute_fire_products(stack_path: Path, masks_path: Path | None, out_dir: Path, params: FireParams,
-                          **kwargs: Any) -> FireOutputs:
-    """Compute every fire product of the scene in ``stack_path``; rasters go to ``out_dir``
-    (COG, one file per product, logical name = stem), quicklooks to ``quicklook_dir``.
-    Keywords: ``pre_stack_path``, ``quicklook_dir``, ``progress``. GDAL's block cache is
-    bounded (:data:`geofire.sentinel2.ingest.GDAL_CACHE_MB`) so memory does not grow with the grid."""
-    import rasterio
-
-    from geofire.sentinel2.ingest import GDAL_CACHE_MB
-
-    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
-        return _compute(stack_path, masks_path, out_dir, params, **kwargs)
-
-
-def _compute(
+def compute_fire_products(
     stack_path: Path,
     masks_path: Path | None,
     out_dir: Path,
@@ -111,45 +152,140 @@ def _compute(
     quicklook_dir: Path | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> FireOutputs:
-    """Compute every fire product of the scene in ``stack_path``; rasters go to ``out_dir``
-    (COG, one file per product, logical name = stem), quicklooks to ``quicklook_dir``.
-    Returns the rasters, the vector layers (GeoDataFrames), the summary dict and clusters."""
+    """Compute every fire product of one scene, block by block.
+
+    GDAL's block cache is bounded (:data:`geofire.sentinel2.ingest.GDAL_CACHE_MB`) so memory
+    does not grow with the grid.
+
+    Parameters
+    ----------
+    stack_path : Path
+        The ``s2_stack`` GeoTIFF: reflectance bands named by their band descriptions, tag
+        ``SENSING_TIME`` (ISO 8601, UTC) when known.
+    masks_path : Path or None
+        The ``s2_masks`` GeoTIFF (mask codes of :mod:`geofire.sentinel2.stack`), or None; a path
+        that does not exist counts as None.
+    out_dir : Path
+        Folder of the rasters: one COG per product, ``<name>.tif`` (logical name = stem).
+    params : FireParams
+        Algorithms, thresholds, minimum mapping unit (m²), block size (pixels), ...
+    pre_stack_path : Path or None, optional
+        A pre-fire stack on the same grid: dNBR, RdNBR and their classes, and the dNBR burned
+        area where ``params.burned_method`` chooses it.
+    quicklook_dir : Path or None, optional
+        Folder of the quicklook PNGs (written when ``params.quicklooks`` is set).
+    progress : callable or None, optional
+        Called with one message per block when the scene has more than one block.
+
+    Returns
+    -------
+    FireOutputs
+        The rasters (logical name -> path), the vector layers (GeoDataFrames in the stack's
+        CRS), the summary dict, the quicklooks (view name -> path) and the fire clusters
+        (strongest first).
+
+    Raises
+    ------
+    ConfigError
+        An unknown algorithm, a primary algorithm that is neither ``vote`` nor one of
+        ``params.algorithms``, or a pre-fire stack on another grid.
+    MissingBandsError
+        No active-fire algorithm (or not the primary one) can run on the stack's bands.
+    """
+    import rasterio
+
+    from geofire.sentinel2.ingest import GDAL_CACHE_MB
+
+    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
+        return _compute(stack_path, masks_path, out_dir, params, pre_stack_path, quicklook_dir, progress)
+
+
+@dataclass
+class _Plan:
+    """What runs on this stack, decided once from its band list (and the pre-fire stack's)."""
+
+    grid: GeoGrid
+    observed_at: str | None
+    t_obs: datetime | None
+    present: set[str]
+    runnable: list[str]
+    skipped: dict[str, str]
+    min_votes: int
+    halo: int
+    pre_ds: Any
+    method: str | None
+    index_fns: dict[str, tuple[tuple[str, ...], Callable[..., np.ndarray]]]
+    idx_names: list[str]
+    nir_pre: str
+    do_dnbr: bool
+    smoke_ok: bool
+
+
+@dataclass
+class _Accumulators:
+    """Whole-scene masks and statistics filled block by block (compact uint8/bool arrays)."""
+
+    fire_count: np.ndarray
+    primary_mask: np.ndarray
+    smoke_mask: np.ndarray | None
+    burn_raw: np.ndarray | None
+    burn_idx_valid: np.ndarray | None
+    alg_pixels: dict[str, int]
+    b12_sample: list[np.ndarray] = field(default_factory=list)
+    fire_b12: dict[tuple[int, int], float] = field(default_factory=dict)
+    burn_thr: float | None = None
+
+    @classmethod
+    def allocate(cls, plan: _Plan) -> _Accumulators:
+        shape = plan.grid.shape
+        return cls(fire_count=np.zeros(shape, dtype="uint8"), primary_mask=np.zeros(shape, dtype=bool),
+                   smoke_mask=np.zeros(shape, dtype=bool) if plan.smoke_ok else None,
+                   burn_raw=np.zeros(shape, dtype=bool) if plan.method else None,
+                   burn_idx_valid=np.zeros(shape, dtype=bool) if plan.method else None,
+                   alg_pixels=dict.fromkeys(plan.runnable, 0))
+
+    def release_fire_masks(self) -> None:
+        """Free the fire and smoke masks once the fire vectors are made (before the burned area)."""
+        self.smoke_mask = None
+        self.fire_count = self.primary_mask = np.zeros((0, 0), dtype=bool)
+
+
+def _check_params(params: FireParams) -> None:
+    """Validate the algorithm names and the primary algorithm before any file is opened."""
     for a in params.algorithms:
         active.required_bands(a, params.nir_band)  # validates the names
     if params.primary != "vote" and params.primary not in params.algorithms:
         raise ConfigError(f"active_fire.primary {params.primary!r} must be 'vote' or one of {params.algorithms}")
-    out_dir = Path(out_dir)
-    with open_raster(stack_path) as ds:
-        grid = GeoGrid.from_dataset(ds)
-        present_set = set(_band_indices(ds))
-        tags = ds.tags()
-    observed_at = tags.get("SENSING_TIME") or None
-    t_obs = parse_time(observed_at) if observed_at else None
 
-    # which algorithms can run (decided once, from the band list)
-    runnable = [a for a in params.algorithms if set(active.required_bands(a, params.nir_band)) <= present_set]
-    skipped = {a: str(MissingBandsError(active.required_bands(a, params.nir_band), sorted(present_set), a))
+
+def _runnable_algorithms(params: FireParams, present: set[str]) -> tuple[list[str], dict[str, str], int]:
+    """The active-fire algorithms the bands allow, why the others are skipped, and the votes
+    needed (lowered to the number that can run)."""
+    runnable = [a for a in params.algorithms if set(active.required_bands(a, params.nir_band)) <= present]
+    skipped = {a: str(MissingBandsError(active.required_bands(a, params.nir_band), sorted(present), a))
                for a in params.algorithms if a not in runnable}
     for a, why in skipped.items():
         log.warning("active fire: %s skipped: %s", a, why)
     if not runnable:
         raise MissingBandsError(sorted({b for a in params.algorithms for b in active.required_bands(a, params.nir_band)}),
-                                sorted(present_set), f"any of the active-fire algorithms {', '.join(params.algorithms)}")
+                                sorted(present), f"any of the active-fire algorithms {', '.join(params.algorithms)}")
     if params.primary != "vote" and params.primary not in runnable:
-        raise MissingBandsError(active.required_bands(params.primary, params.nir_band), sorted(present_set),
+        raise MissingBandsError(active.required_bands(params.primary, params.nir_band), sorted(present),
                                 f"the primary active-fire algorithm {params.primary}")
     min_votes = params.min_votes
     if params.primary == "vote" and min_votes > len(runnable):
         log.warning("active fire: vote needs %d votes but only %d algorithms can run (%s); using %d",
                     min_votes, len(runnable), ", ".join(runnable), len(runnable))
         min_votes = len(runnable)
-    halo = active.halo_for(runnable)
+    return runnable, skipped, min_votes
 
-    pre_ds = open_raster(pre_stack_path) if pre_stack_path else None
-    pre_present: set[str] = set(_band_indices(pre_ds)) if pre_ds else set()
+
+def _burned_method(params: FireParams, present: set[str], pre_ds: Any, pre_present: set[str], grid: GeoGrid,
+                   pre_stack_path: Path | None) -> str | None:
+    """The burned-area method the bands allow (None: skipped, with a warning)."""
     marker = np.zeros((1, 1), "float32")  # choose_method only looks at which bands exist
     try:
-        method = burned.choose_method(dict.fromkeys(present_set, marker),
+        method = burned.choose_method(dict.fromkeys(present, marker),
                                       dict.fromkeys(pre_present, marker) if pre_ds else None,
                                       params.burned_method, params.nir_band)
     except MissingBandsError as exc:
@@ -158,129 +294,86 @@ def _compute(
     if method == "dnbr" and pre_ds is not None:
         if GeoGrid.from_dataset(pre_ds).shape != grid.shape:
             raise ConfigError(f"{pre_stack_path}: the pre-fire stack is not on the post-fire grid")
+    return method
 
-    index_fns: dict[str, tuple[tuple[str, ...], Callable[..., np.ndarray]]] = {
+
+def _index_functions(params: FireParams) -> dict[str, tuple[tuple[str, ...], Callable[..., np.ndarray]]]:
+    """Spectral index name -> (the bands it needs, the function of a band dict)."""
+    return {
         "ndvi": (("B04", "B08"), indices.ndvi),
         "nbr": ((params.nir_band, "B12"), lambda b: indices.nbr(b, params.nir_band)),
         "nbr2": (("B11", "B12"), indices.nbr2),
         "bais2": (("B04", "B06", "B07", "B8A", "B12"), indices.bais2),
     }
-    idx_names = [k for k, (need, _) in index_fns.items() if set(need) <= present_set]
+
+
+def _plan(stack_path: Path, params: FireParams, pre_stack_path: Path | None) -> _Plan:
+    """Decide what runs from the band lists; the pre-fire stack (if any) is left open in the plan."""
+    with open_raster(stack_path) as ds:
+        grid = GeoGrid.from_dataset(ds)
+        present = set(_band_indices(ds))
+        tags = ds.tags()
+    observed_at = tags.get("SENSING_TIME") or None
+    t_obs = parse_time(observed_at) if observed_at else None
+    runnable, skipped, min_votes = _runnable_algorithms(params, present)
+    halo = active.halo_for(runnable)
+
+    pre_ds = open_raster(pre_stack_path) if pre_stack_path else None
+    pre_present: set[str] = set(_band_indices(pre_ds)) if pre_ds else set()
+    try:
+        method = _burned_method(params, present, pre_ds, pre_present, grid, pre_stack_path)
+    except BaseException:
+        if pre_ds is not None:
+            pre_ds.close()
+        raise
+    index_fns = _index_functions(params)
+    idx_names = [k for k, (need, _) in index_fns.items() if set(need) <= present]
     nir_pre = params.nir_band if params.nir_band in pre_present else ("B8A" if "B8A" in pre_present else "B08")
     do_dnbr = pre_ds is not None and {nir_pre, "B12"} <= pre_present and (
-        params.nir_band in present_set or "B8A" in present_set or "B08" in present_set) and "B12" in present_set
-    smoke_ok = params.smoke_enabled and set(smoke.SMOKE_REQUIRED) <= present_set
+        params.nir_band in present or "B8A" in present or "B08" in present) and "B12" in present
+    smoke_ok = params.smoke_enabled and set(smoke.SMOKE_REQUIRED) <= present
     if params.smoke_enabled and not smoke_ok:
-        log.warning("smoke skipped: %s", MissingBandsError(list(smoke.SMOKE_REQUIRED), sorted(present_set), "the smoke mask"))
+        log.warning("smoke skipped: %s", MissingBandsError(list(smoke.SMOKE_REQUIRED), sorted(present), "the smoke mask"))
+    return _Plan(grid, observed_at, t_obs, present, runnable, skipped, min_votes, halo, pre_ds, method, index_fns,
+                 idx_names, nir_pre, do_dnbr, smoke_ok)
 
-    H, W = grid.shape
-    fire_count = np.zeros((H, W), dtype="uint8")
-    primary_mask = np.zeros((H, W), dtype=bool)
-    smoke_mask = np.zeros((H, W), dtype=bool) if smoke_ok else None
-    burn_raw = np.zeros((H, W), dtype=bool) if method else None
-    burn_idx_valid = np.zeros((H, W), dtype=bool) if method else None
-    b12_sample: list[np.ndarray] = []
-    alg_pixels = dict.fromkeys(runnable, 0)
-    burn_thr: float | None = None
-    fire_b12: dict[tuple[int, int], float] = {}
 
+def _open_writers(plan: _Plan, params: FireParams, out_dir: Path) -> tuple[dict[str, BlockWriter], dict[str, Path]]:
+    """One block writer per per-pixel product, in the order the rasters are reported."""
     rasters: dict[str, Path] = {}
     writers: dict[str, BlockWriter] = {}
 
     def writer(name: str, dtype: str = "float32", nodata: float | None = None, desc: str | None = None,
-               ov: str = "average") -> BlockWriter:
-        if name not in writers:
-            p = out_dir / f"{name}.tif"
-            writers[name] = BlockWriter(p, grid, dtype=dtype, nodata=nodata, descriptions=[desc or name],
-                                        tags={"SENSING_TIME": observed_at or ""}, overview_resampling=ov)
-            rasters[name] = p
-        return writers[name]
+               ov: str = "average") -> None:
+        p = out_dir / f"{name}.tif"
+        writers[name] = BlockWriter(p, plan.grid, dtype=dtype, nodata=nodata, descriptions=[desc or name],
+                                    tags={"SENSING_TIME": plan.observed_at or ""}, overview_resampling=ov)
+        rasters[name] = p
 
-    for name in idx_names:
+    for name in plan.idx_names:
         writer(name)
-    if do_dnbr:
+    if plan.do_dnbr:
         writer("dnbr")
         writer("rdnbr")
         writer("dnbr_class", "uint8", 255, ov="nearest")
-    for a in runnable:
+    for a in plan.runnable:
         writer(f"active_fire_{a}", "uint8", 255, ov="nearest")
-    if smoke_ok:
+    if plan.smoke_ok:
         writer("smoke", "uint8", 255, desc="smoke; 0 no 1 smoke 255 no data", ov="nearest")
     writer("active_fire", "uint8", 255, desc=f"active fire ({params.primary})", ov="nearest")
+    return writers, rasters
 
-    blocks = list(iter_blocks(grid, params.block, halo))
+
+def _write_blocks(stack_path: Path, masks_path: Path | None, plan: _Plan, params: FireParams, acc: _Accumulators,
+                  writers: dict[str, BlockWriter], progress: Callable[[str], None] | None) -> None:
+    """Run every block through the per-pixel products; close the writers, or abort them all on error."""
+    blocks = list(iter_blocks(plan.grid, params.block, plan.halo))
     try:
         with open_raster(stack_path) as ds:
             mds = open_raster(masks_path) if masks_path and Path(masks_path).exists() else None
             try:
                 for bi, (core, padded, _pgrid) in enumerate(blocks):
-                    bands_p = _read_window(ds, padded)
-                    bands_c = {k: _crop(v, core, padded) for k, v in bands_p.items()}
-                    masks_c = mds.read(1, window=core) if mds is not None else None
-                    sl = core.toslices()
-                    valid_c = np.ones(bands_c[next(iter(bands_c))].shape, dtype=bool)
-                    for v in bands_c.values():
-                        valid_c &= np.isfinite(v)
-                    # --- active fire
-                    masks_alg: dict[str, np.ndarray] = {}
-                    for a in runnable:
-                        m = active.ALGORITHMS[a](bands_p, nir=params.nir_band, biome=params.biome,
-                                                 saturation=params.saturation)
-                        masks_alg[a] = _crop(m, core, padded)
-                        code = np.where(valid_c, masks_alg[a].astype("uint8"), 255).astype("uint8")
-                        writers[f"active_fire_{a}"].write(code, core, band=1)
-                        fire_count[sl] += masks_alg[a]
-                        alg_pixels[a] += int(np.count_nonzero(masks_alg[a]))
-                    if params.primary == "vote":
-                        prim = active.vote(list(masks_alg.values()), min_votes)
-                    else:
-                        prim = masks_alg[params.primary]
-                    primary_mask[sl] = prim
-                    writers["active_fire"].write(np.where(valid_c | prim, prim.astype("uint8"), 255).astype("uint8"),
-                                                 core, band=1)
-                    b12 = bands_c.get("B12")
-                    if b12 is not None:
-                        rr, cc = np.nonzero(prim)
-                        for r, c in zip(rr.tolist(), cc.tolist(), strict=True):
-                            fire_b12[(r + int(core.row_off), c + int(core.col_off))] = float(b12[r, c])
-                        step = max(1, int(math.sqrt(b12.size / 20000)))
-                        s = b12[::step, ::step]
-                        pm = prim[::step, ::step]
-                        b12_sample.append(s[np.isfinite(s) & ~pm])
-                    # --- smoke and unobserved pixels
-                    unobs = ~valid_c
-                    if masks_c is not None:
-                        unobs |= np.isin(masks_c, (MASK_CLOUD, MASK_SHADOW, MASK_NODATA))
-                    if smoke_mask is not None:
-                        sm = smoke.smoke_mask(bands_c, fire=prim) & valid_c
-                        smoke_mask[sl] = sm
-                        writers["smoke"].write(np.where(valid_c, sm.astype("uint8"), 255).astype("uint8"), core,
-                                               band=1)
-                        unobs |= sm
-                    # --- indices (masked where unobserved, except the active fire hot cores)
-                    for name in idx_names:
-                        v = index_fns[name][1](bands_c)
-                        v = np.where(unobs, np.nan, v).astype("float32")
-                        writers[name].write(v, core, band=1)
-                    # the pre-fire window, read once for dNBR/RdNBR and the dNBR burned area
-                    pre_c = (_read_window(pre_ds, core)
-                             if pre_ds is not None and (do_dnbr or method == "dnbr") else None)
-                    if do_dnbr and pre_c is not None:
-                        nb_post = indices.nbr(bands_c, params.nir_band)
-                        nb_pre = indices.nbr(pre_c, nir_pre)
-                        d = np.where(unobs, np.nan, indices.dnbr(nb_pre, nb_post)).astype("float32")
-                        rd = np.where(unobs, np.nan, indices.rdnbr(nb_pre, nb_post)).astype("float32")
-                        writers["dnbr"].write(d, core, band=1)
-                        writers["rdnbr"].write(rd, core, band=1)
-                        writers["dnbr_class"].write(indices.dnbr_classes(d), core, band=1)
-                    # --- burned area (raw threshold; cleaned globally below)
-                    if method is not None and burn_raw is not None and burn_idx_valid is not None:
-                        ba = burned.burned_area(bands_c, pre=pre_c if method == "dnbr" else None, unobserved=unobs, method=method,
-                                                threshold=params.burned_threshold, mmu_m2=0.0,
-                                                pixel_area_m2=grid.res[0] * grid.res[1], nir=params.nir_band)
-                        burn_raw[sl] = ba.codes == burned.BURNED
-                        burn_idx_valid[sl] = ba.codes != burned.UNOBSERVED
-                        burn_thr = ba.threshold
+                    _process_block(plan, params, acc, writers, ds, mds, core, padded)
                     if progress and len(blocks) > 1:
                         progress(f"fire products block {bi + 1}/{len(blocks)}")
             finally:
@@ -292,86 +385,219 @@ def _compute(
         for w in writers.values():
             w.abort()
         raise
-    finally:
-        if pre_ds is not None:
-            pre_ds.close()
 
-    n_run = len(runnable)
-    pa = grid.res[0] * grid.res[1]
-    with BlockWriter(out_dir / "active_fire_agreement.tif", grid, descriptions=["fraction of algorithms flagging fire"],
-                     tags={"SENSING_TIME": observed_at or ""}) as aw:
-        for core, _, _ in iter_blocks(grid, params.block):
+
+def _process_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter], ds: Any,
+                   mds: Any, core: Window, padded: Window) -> None:
+    """All per-pixel products of one block (``padded`` = ``core`` plus the contextual tests' halo)."""
+    bands_p = _read_window(ds, padded)
+    bands_c = {k: _crop(v, core, padded) for k, v in bands_p.items()}
+    valid_c = np.ones(bands_c[next(iter(bands_c))].shape, dtype=bool)
+    for v in bands_c.values():
+        valid_c &= np.isfinite(v)
+    prim = _active_fire_block(plan, params, acc, writers, bands_p, valid_c, core, padded)
+    b12 = bands_c.get("B12")
+    if b12 is not None:
+        _record_b12(acc, b12, prim, core)
+    # --- smoke and unobserved pixels
+    unobs = ~valid_c
+    if mds is not None:
+        unobs |= np.isin(mds.read(1, window=core), (MASK_CLOUD, MASK_SHADOW, MASK_NODATA))
+    if acc.smoke_mask is not None:
+        sm = smoke.smoke_mask(bands_c, fire=prim) & valid_c
+        acc.smoke_mask[core.toslices()] = sm
+        writers["smoke"].write(np.where(valid_c, sm.astype("uint8"), 255).astype("uint8"), core, band=1)
+        unobs |= sm
+    # --- indices (masked where unobserved, except the active fire hot cores)
+    for name in plan.idx_names:
+        v = plan.index_fns[name][1](bands_c)
+        v = np.where(unobs, np.nan, v).astype("float32")
+        writers[name].write(v, core, band=1)
+    # the pre-fire window, read once for dNBR/RdNBR and the dNBR burned area
+    pre_c = (_read_window(plan.pre_ds, core)
+             if plan.pre_ds is not None and (plan.do_dnbr or plan.method == "dnbr") else None)
+    if plan.do_dnbr and pre_c is not None:
+        _dnbr_block(plan, params, writers, bands_c, pre_c, unobs, core)
+    # --- burned area (raw threshold; cleaned globally later)
+    if plan.method is not None and acc.burn_raw is not None and acc.burn_idx_valid is not None:
+        ba = _burned_block(plan, params, plan.method, bands_c, pre_c, unobs)
+        acc.burn_raw[core.toslices()] = ba.codes == burned.BURNED
+        acc.burn_idx_valid[core.toslices()] = ba.codes != burned.UNOBSERVED
+        acc.burn_thr = ba.threshold
+
+
+def _active_fire_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter],
+                       bands_p: dict[str, np.ndarray], valid_c: np.ndarray, core: Window,
+                       padded: Window) -> np.ndarray:
+    """Each algorithm's mask and the primary mask of one block (written and counted); returns the primary."""
+    sl = core.toslices()
+    masks_alg: dict[str, np.ndarray] = {}
+    for a in plan.runnable:
+        m = active.ALGORITHMS[a](bands_p, nir=params.nir_band, biome=params.biome, saturation=params.saturation)
+        masks_alg[a] = _crop(m, core, padded)
+        code = np.where(valid_c, masks_alg[a].astype("uint8"), 255).astype("uint8")
+        writers[f"active_fire_{a}"].write(code, core, band=1)
+        acc.fire_count[sl] += masks_alg[a]
+        acc.alg_pixels[a] += int(np.count_nonzero(masks_alg[a]))
+    if params.primary == "vote":
+        prim = active.vote(list(masks_alg.values()), plan.min_votes)
+    else:
+        prim = masks_alg[params.primary]
+    acc.primary_mask[sl] = prim
+    writers["active_fire"].write(np.where(valid_c | prim, prim.astype("uint8"), 255).astype("uint8"), core, band=1)
+    return prim
+
+
+def _record_b12(acc: _Accumulators, b12: np.ndarray, prim: np.ndarray, core: Window) -> None:
+    """Keep B12 at the fire pixels (for clustering) and a decimated sample of the rest (background)."""
+    rr, cc = np.nonzero(prim)
+    for r, c in zip(rr.tolist(), cc.tolist(), strict=True):
+        acc.fire_b12[(r + int(core.row_off), c + int(core.col_off))] = float(b12[r, c])
+    step = max(1, int(math.sqrt(b12.size / 20000)))
+    s = b12[::step, ::step]
+    pm = prim[::step, ::step]
+    acc.b12_sample.append(s[np.isfinite(s) & ~pm])
+
+
+def _dnbr_block(plan: _Plan, params: FireParams, writers: dict[str, BlockWriter], bands_c: dict[str, np.ndarray],
+                pre_c: dict[str, np.ndarray], unobs: np.ndarray, core: Window) -> None:
+    """dNBR, RdNBR and the USGS dNBR classes of one block."""
+    nb_post = indices.nbr(bands_c, params.nir_band)
+    nb_pre = indices.nbr(pre_c, plan.nir_pre)
+    d = np.where(unobs, np.nan, indices.dnbr(nb_pre, nb_post)).astype("float32")
+    rd = np.where(unobs, np.nan, indices.rdnbr(nb_pre, nb_post)).astype("float32")
+    writers["dnbr"].write(d, core, band=1)
+    writers["rdnbr"].write(rd, core, band=1)
+    writers["dnbr_class"].write(indices.dnbr_classes(d), core, band=1)
+
+
+def _burned_block(plan: _Plan, params: FireParams, method: str, bands_c: dict[str, np.ndarray],
+                  pre_c: dict[str, np.ndarray] | None, unobs: np.ndarray) -> burned.BurnedArea:
+    """The raw burned-area threshold of one block (no minimum mapping unit yet)."""
+    return burned.burned_area(bands_c, pre=pre_c if method == "dnbr" else None, unobserved=unobs, method=method,
+                              threshold=params.burned_threshold, mmu_m2=0.0,
+                              pixel_area_m2=plan.grid.res[0] * plan.grid.res[1], nir=params.nir_band)
+
+
+def _write_agreement(out_dir: Path, plan: _Plan, params: FireParams, fire_count: np.ndarray) -> Path:
+    """The fraction of algorithms flagging each pixel as fire, as a float raster."""
+    n_run = len(plan.runnable)
+    path = out_dir / "active_fire_agreement.tif"
+    with BlockWriter(path, plan.grid, descriptions=["fraction of algorithms flagging fire"],
+                     tags={"SENSING_TIME": plan.observed_at or ""}) as aw:
+        for core, _, _ in iter_blocks(plan.grid, params.block):
             aw.write((fire_count[core.toslices()].astype("float32") / n_run), core, band=1)
-    rasters["active_fire_agreement"] = out_dir / "active_fire_agreement.tif"
-    agreement = _Agreement(fire_count, n_run)
+    return path
 
-    # --- fire source, plume and the small vector layers first, then free their masks
-    bg = float(np.median(np.concatenate(b12_sample))) if b12_sample and sum(s.size for s in b12_sample) else 0.0
-    clusters, _labels = fire_clusters(primary_mask, grid, _SparseB12(fire_b12, grid.shape), gap_px=params.cluster_gap_px,
-                                      agreement=agreement, background=bg)
+
+def _source_and_plume(plan: _Plan, params: FireParams, acc: _Accumulators,
+                      agreement: _Agreement) -> tuple[list[FireCluster], smoke.Plume | None]:
+    """Fire clusters (strongest first) and the smoke plume attached to the strongest one."""
+    sample = acc.b12_sample
+    bg = float(np.median(np.concatenate(sample))) if sample and sum(s.size for s in sample) else 0.0
+    clusters, _labels = fire_clusters(acc.primary_mask, plan.grid, _SparseB12(acc.fire_b12, plan.grid.shape),
+                                      gap_px=params.cluster_gap_px, agreement=agreement, background=bg)
     del _labels
     source = clusters[0] if clusters else None
     plume = None
-    if smoke_mask is not None and source is not None:
-        plume = smoke.plume_direction(smoke_mask, grid, (source.x, source.y), attach_m=params.plume_attach_m)
-    vecs = _vectors(grid, t_obs, params, primary_mask, agreement, smoke_mask, clusters, plume)
-    n_smoke = int(smoke_mask.sum()) if smoke_mask is not None else None
-    n_fire = int(primary_mask.sum())
-    del smoke_mask, agreement, fire_count, primary_mask
+    if acc.smoke_mask is not None and source is not None:
+        plume = smoke.plume_direction(acc.smoke_mask, plan.grid, (source.x, source.y), attach_m=params.plume_attach_m)
+    return clusters, plume
 
-    # --- burned area: MMU cleaning needs the whole mask
-    ba_codes = None
-    if method is not None and burn_raw is not None and burn_idx_valid is not None:
-        min_px = max(1, int(round(params.mmu_m2 / pa)))
-        cleaned = burned.clean_mask(burn_raw, min_px, valid=burn_idx_valid)
-        del burn_raw
-        ba_codes = np.full(grid.shape, burned.UNOBSERVED, dtype="uint8")
-        ba_codes[burn_idx_valid] = burned.UNBURNED
-        ba_codes[cleaned & burn_idx_valid] = burned.BURNED
-        del cleaned, burn_idx_valid
-        # 255 (cloud/smoke: unobserved) is nodata for GIS: neither burned nor unburned
-        with BlockWriter(out_dir / "burned_area.tif", grid, dtype="uint8", nodata=255,
-                         descriptions=[f"burned area ({method}); 0 unburned 1 burned 255 unobserved"],
-                         tags={"METHOD": method, "THRESHOLD": burn_thr, "MMU_M2": params.mmu_m2,
-                               "SENSING_TIME": observed_at or ""}, overview_resampling="nearest") as bw:
-            for core, _, _ in iter_blocks(grid, params.block):
-                bw.write(ba_codes[core.toslices()], core, band=1)
-        rasters["burned_area"] = out_dir / "burned_area.tif"
-        vecs["burned_area"] = mask_to_polygons(ba_codes == burned.BURNED, grid, observed_at=t_obs,
-                                               algorithm=f"burned_{method}", min_area_m2=params.min_polygon_area_m2)
-    else:
+
+def _burned_area(out_dir: Path, plan: _Plan, params: FireParams, acc: _Accumulators, rasters: dict[str, Path],
+                 vecs: dict[str, Any]) -> np.ndarray | None:
+    """Clean the burned area to the minimum mapping unit (needs the whole mask), write its raster
+    and polygons; returns the codes (None when no method could run)."""
+    grid, t_obs, method = plan.grid, plan.t_obs, plan.method
+    if method is None or acc.burn_raw is None or acc.burn_idx_valid is None:
         vecs["burned_area"] = mask_to_polygons(np.zeros((1, 1), bool), grid, observed_at=t_obs, algorithm="none")
-    vecs = {k: vecs[k] for k in ("active_fire", "burned_area", "smoke", "fire_source", "fire_clusters", "plume")}
+        return None
+    min_px = max(1, int(round(params.mmu_m2 / (grid.res[0] * grid.res[1]))))
+    valid = acc.burn_idx_valid
+    cleaned = burned.clean_mask(acc.burn_raw, min_px, valid=valid)
+    acc.burn_raw = acc.burn_idx_valid = None
+    ba_codes = np.full(grid.shape, burned.UNOBSERVED, dtype="uint8")
+    ba_codes[valid] = burned.UNBURNED
+    ba_codes[cleaned & valid] = burned.BURNED
+    del cleaned, valid
+    # 255 (cloud/smoke: unobserved) is nodata for GIS: neither burned nor unburned
+    with BlockWriter(out_dir / "burned_area.tif", grid, dtype="uint8", nodata=255,
+                     descriptions=[f"burned area ({method}); 0 unburned 1 burned 255 unobserved"],
+                     tags={"METHOD": method, "THRESHOLD": acc.burn_thr, "MMU_M2": params.mmu_m2,
+                           "SENSING_TIME": plan.observed_at or ""}, overview_resampling="nearest") as bw:
+        for core, _, _ in iter_blocks(grid, params.block):
+            bw.write(ba_codes[core.toslices()], core, band=1)
+    rasters["burned_area"] = out_dir / "burned_area.tif"
+    vecs["burned_area"] = mask_to_polygons(ba_codes == burned.BURNED, grid, observed_at=t_obs,
+                                           algorithm=f"burned_{method}", min_area_m2=params.min_polygon_area_m2)
+    return ba_codes
 
-    summary: dict[str, Any] = {
-        "observed_at": iso_utc(t_obs),
-        "crs": grid.crs.to_string(),
+
+def _summary(plan: _Plan, params: FireParams, acc: _Accumulators, clusters: list[FireCluster],
+             plume: smoke.Plume | None, n_fire: int, n_smoke: int | None, ba_codes: np.ndarray | None) -> dict[str, Any]:
+    """The scene summary (``fire_summary.json``): fire source, wind, detections, burned area."""
+    source = clusters[0] if clusters else None
+    pa = plan.grid.res[0] * plan.grid.res[1]
+    runnable = plan.runnable
+    return {
+        "observed_at": iso_utc(plan.t_obs),
+        "crs": plan.grid.crs.to_string(),
         "fire_source": {"x": source.x, "y": source.y} if source else None,
         "wind_from_deg": round(plume.wind_from_deg, 2) if plume else None,
         "wind_confidence": round(plume.confidence, 3) if plume else None,
         "plume": ({"azimuth_deg": round(plume.azimuth_deg, 2), "length_m": round(plume.length_m, 1),
                    "n_pixels": plume.n_pixels} if plume else None),
-        "active_fire": {"algorithms_run": runnable, "skipped": skipped, "primary": params.primary,
-                        "min_votes": min_votes if params.primary == "vote" else None,
+        "active_fire": {"algorithms_run": runnable, "skipped": plan.skipped, "primary": params.primary,
+                        "min_votes": plan.min_votes if params.primary == "vote" else None,
                         "n_pixels": n_fire, "nir_band": params.nir_band,
                         "biome": params.biome if "hu2021" in runnable else None,
-                        "pixels_by_algorithm": {a: int(n) for a, n in alg_pixels.items()}},
+                        "pixels_by_algorithm": {a: int(n) for a, n in acc.alg_pixels.items()}},
         "fire_clusters": [{"rank": c.id, "x": c.x, "y": c.y, "n_pixels": c.n_pixels, "area_m2": c.area_m2,
                            "peak_b12": round(c.peak_b12, 4), "intensity": round(c.intensity, 3),
                            "confidence": round(c.confidence, 3)} for c in clusters[:20]],
-        "burned_area": ({"method": method, "threshold": burn_thr, "mmu_m2": params.mmu_m2,
+        "burned_area": ({"method": plan.method, "threshold": acc.burn_thr, "mmu_m2": params.mmu_m2,
                          "area_ha": round(float((ba_codes == 1).sum()) * pa / 1e4, 3),
                          "unobserved_ha": round(float((ba_codes == 255).sum()) * pa / 1e4, 3)}
                         if ba_codes is not None else None),
         "smoke_pixels": n_smoke,
-        "bands": sorted(present_set),
+        "bands": sorted(plan.present),
         "synthetic": params.synthetic,
     }
 
+
+def _compute(stack_path: Path, masks_path: Path | None, out_dir: Path, params: FireParams, pre_stack_path: Path | None,
+             quicklook_dir: Path | None, progress: Callable[[str], None] | None) -> FireOutputs:
+    """:func:`compute_fire_products` inside its GDAL environment."""
+    _check_params(params)
+    out_dir = Path(out_dir)
+    plan = _plan(stack_path, params, pre_stack_path)
+    try:
+        acc = _Accumulators.allocate(plan)
+        writers, rasters = _open_writers(plan, params, out_dir)
+        _write_blocks(stack_path, masks_path, plan, params, acc, writers, progress)
+    finally:
+        if plan.pre_ds is not None:
+            plan.pre_ds.close()
+
+    rasters["active_fire_agreement"] = _write_agreement(out_dir, plan, params, acc.fire_count)
+    agreement = _Agreement(acc.fire_count, len(plan.runnable))
+    # --- fire source, plume and the small vector layers first, then free their masks
+    clusters, plume = _source_and_plume(plan, params, acc, agreement)
+    vecs = _vectors(plan.grid, plan.t_obs, params, acc.primary_mask, agreement, acc.smoke_mask, clusters, plume)
+    n_smoke = int(acc.smoke_mask.sum()) if acc.smoke_mask is not None else None
+    n_fire = int(acc.primary_mask.sum())
+    del agreement
+    acc.release_fire_masks()
+
+    ba_codes = _burned_area(out_dir, plan, params, acc, rasters, vecs)
+    vecs = {k: vecs[k] for k in ("active_fire", "burned_area", "smoke", "fire_source", "fire_clusters", "plume")}
+    summary = _summary(plan, params, acc, clusters, plume, n_fire, n_smoke, ba_codes)
+
     qls: dict[str, Path] = {}
     if params.quicklooks and quicklook_dir is not None:
-        qls = _quicklooks(stack_path, Path(quicklook_dir), grid, rasters["active_fire"], present_set, params.synthetic,
-                          iso_utc(t_obs))
+        qls = _quicklooks(stack_path, Path(quicklook_dir), plan.grid, rasters["active_fire"], plan.present,
+                          params.synthetic, iso_utc(plan.t_obs))
     return FireOutputs(rasters, vecs, summary, qls, clusters)
 
 
@@ -442,7 +668,20 @@ _GEOM_TYPES = {"active_fire": "MultiPolygon", "burned_area": "MultiPolygon", "sm
 
 
 def write_vectors(path: Path, layers: dict[str, Any]) -> Path:
-    """Write the layers into one GeoPackage atomically (polygons promoted to MultiPolygon)."""
+    """Write the layers into one GeoPackage atomically (polygons promoted to MultiPolygon).
+
+    Parameters
+    ----------
+    path : Path
+        The GeoPackage to write (replaced if it exists).
+    layers : dict of str to GeoDataFrame
+        Layer name -> features, e.g. :attr:`FireOutputs.vectors`.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     import pyogrio
 
     with atomic_output(path) as tmp:
@@ -458,6 +697,20 @@ def write_vectors(path: Path, layers: dict[str, Any]) -> Path:
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> Path:
+    """Write the scene summary as indented JSON, atomically.
+
+    Parameters
+    ----------
+    path : Path
+        The JSON file to write (replaced if it exists).
+    summary : dict
+        The summary, e.g. :attr:`FireOutputs.summary`; values JSON cannot hold are written as strings.
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
     with atomic_output(path) as tmp:
         tmp.write_text(json.dumps(summary, indent=2, sort_keys=False, default=str) + "\n")
     return path
