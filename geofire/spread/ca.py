@@ -217,7 +217,20 @@ class CellularAutomaton:
     # ---- dynamics -----------------------------------------------------------------------
     def set_wind(self, wind_from_deg: float, wind_speed_mps: float) -> None:
         """A new wind period: the wind direction and the source drift restart from these
-        values (the random rotation then continues from the new direction)."""
+        values (the random rotation then continues from the new direction).
+
+        Parameters
+        ----------
+        wind_from_deg
+            Direction the wind blows *from*, degrees clockwise from north.
+        wind_speed_mps
+            Wind speed, m/s, >= 0.
+
+        Raises
+        ------
+        ConfigError
+            If the direction is not finite or the speed is negative or not finite.
+        """
         if not math.isfinite(wind_from_deg):
             raise ConfigError(f"wind_from_deg must be finite, got {wind_from_deg}")
         if not (math.isfinite(wind_speed_mps) and wind_speed_mps >= 0):
@@ -227,7 +240,13 @@ class CellularAutomaton:
         self.drift_cells_per_step = wind_speed_mps * self._drift_per_mps
 
     def step(self) -> int:
-        """Advance one step (I2); returns the number of newly ignited cells."""
+        """Advance one step (I2).
+
+        Returns
+        -------
+        int
+            Number of cells ignited in this step.
+        """
         # (a) random rotation of the wind vector by a rotation matrix (I3)
         if self.rotation_std_deg > 0:
             a = math.radians(self.rng.normal(0.0, self.rotation_std_deg))
@@ -285,7 +304,13 @@ class CellularAutomaton:
         return self.arrival_step
 
     def arrival_minutes(self) -> np.ndarray:
-        """Arrival time in minutes since step 0 (float32, NaN = not burnt) (I8)."""
+        """Arrival time in minutes since step 0 (I8).
+
+        Returns
+        -------
+        numpy.ndarray
+            float32 raster: ``arrival_step * step_duration_s / 60``; NaN = not burnt.
+        """
         out = np.full(self.arrival_step.shape, np.nan, dtype="float32")
         m = self.arrival_step >= 0
         out[m] = self.arrival_step[m] * (self.step_duration_s / 60.0)

@@ -38,9 +38,29 @@ log = logging.getLogger(__name__)
 class EnsembleSpec:
     """Ensemble size and perturbations.
 
-    ``wind_speed_sigma``: sigma of ln(speed factor); ``wind_direction_sd_deg``: standard
-    deviation of the direction offset; ``adjustment_sigma``: sigma of ln(adjustment factor).
     Defaults follow typical forecast-wind uncertainty (about +-20 % speed, 15 deg direction).
+
+    Parameters
+    ----------
+    members
+        Number of members, 1 to 65535.
+    seed
+        Seed of the ``numpy.random.SeedSequence`` the members draw from.
+    wind_speed_sigma
+        Sigma of ln(speed factor), >= 0.
+    wind_direction_sd_deg
+        Standard deviation of the direction offset, degrees, >= 0.
+    adjustment_sigma
+        Sigma of ln(adjustment factor), >= 0.
+    bin_min
+        Width of the arrival-time histogram bins, minutes (widened for long spans).
+    max_bins
+        Most histogram bins kept per cell (bounds the memory: 2 bytes per bin and cell).
+
+    Raises
+    ------
+    ConfigError
+        If a value is out of the ranges above.
     """
 
     members: int = 20
@@ -116,7 +136,35 @@ class EnsembleResult:
 def run_ensemble(inp: SpreadInputs, wind: WindSeries, start_time: np.ndarray, *, max_time_min: float,
                  spec: EnsembleSpec, stencil_radius: int = 3,
                  progress: Callable[[int, int], None] | None = None) -> EnsembleResult:
-    """Run ``spec.members`` perturbed members, keeping only running counts."""
+    """Run ``spec.members`` perturbed members, keeping only running counts.
+
+    Parameters
+    ----------
+    inp
+        The unperturbed model inputs.
+    wind
+        The unperturbed wind.
+    start_time
+        (H, W) minutes at which cells are burning; ``inf`` elsewhere.
+    max_time_min
+        End of the forecast, minutes.
+    spec
+        Ensemble size and perturbations.
+    stencil_radius
+        Neighbourhood radius of the minimum-travel-time stencil, cells.
+    progress
+        Callable given (members done, members) after each member.
+
+    Returns
+    -------
+    EnsembleResult
+        Cumulative per-cell arrival histograms on the bin edges, and the member parameters.
+
+    Raises
+    ------
+    ConfigError
+        If no cell has a finite start time.
+    """
     finite = start_time[np.isfinite(start_time)]
     if finite.size == 0:
         raise ConfigError("no ignition for the ensemble: every start time is infinite")
@@ -168,6 +216,38 @@ def calibrate_adjustment(inp: SpreadInputs, wind: WindSeries, start_time: np.nda
 
     The modelled burned area at ``observed_at_min`` includes the cells already burning at the
     start. Ties go to the factor closest to 1 (the prior).
+
+    Parameters
+    ----------
+    inp
+        Model inputs; ``f`` multiplies their ``adjustment``.
+    wind
+        The wind.
+    start_time
+        (H, W) minutes at which cells are burning; ``inf`` elsewhere.
+    observed
+        (H, W) boolean observed burned area.
+    observed_at_min
+        Observation time, minutes (after the earliest start time).
+    bounds
+        (low, high) range of ``f``, with 0 < low < 1 < high.
+    n_coarse
+        Number of log-spaced factors of the first scan.
+    n_fine
+        Number of factors of each of the two finer scans around the best one.
+    stencil_radius
+        Neighbourhood radius of the minimum-travel-time stencil, cells.
+
+    Returns
+    -------
+    CalibrationResult
+        The best factor, the IoU with factor 1 and with it, and every (factor, IoU) scanned.
+
+    Raises
+    ------
+    ConfigError
+        If ``observed`` does not match the grid or is empty, ``observed_at_min`` is not after
+        the ignition, or ``bounds`` is invalid.
     """
     obs = np.asarray(observed, dtype=bool)
     if obs.shape != start_time.shape:

@@ -55,9 +55,22 @@ class WindPeriod:
 class WindSeries:
     """Spatially uniform wind, piecewise constant in time.
 
-    ``height``: where ``speed_mps`` is measured: ``"10m"`` (default: weather-station /
-    reanalysis wind), ``"20ft"`` (US fire-weather convention), or ``"midflame"`` (used as is).
-    ``waf``: wind adjustment factor override; default per fuel model from its fuel-bed depth.
+    Parameters
+    ----------
+    periods
+        Wind periods in time order (at least one); each holds from its ``start_min`` until
+        the next one starts (the first also before its start).
+    height
+        Where ``speed_mps`` is measured: ``"10m"`` (default: weather-station / reanalysis
+        wind), ``"20ft"`` (US fire-weather convention), or ``"midflame"`` (used as is).
+    waf
+        Wind adjustment factor override; default per fuel model from its fuel-bed depth.
+
+    Raises
+    ------
+    ConfigError
+        If there is no period, the periods are out of order, a speed is negative or not
+        finite, a direction is not finite, or ``height`` is unknown.
     """
 
     periods: tuple[WindPeriod, ...]
@@ -78,6 +91,24 @@ class WindSeries:
 
     @classmethod
     def constant(cls, from_deg: float, speed_mps: float, *, height: str = "10m", waf: float | None = None) -> WindSeries:
+        """A wind that does not change in time.
+
+        Parameters
+        ----------
+        from_deg
+            Direction the wind blows from, degrees clockwise from north.
+        speed_mps
+            Wind speed, m/s, measured at ``height``.
+        height
+            ``"10m"``, ``"20ft"`` or ``"midflame"`` (see the class).
+        waf
+            Wind adjustment factor override; default per fuel model.
+
+        Returns
+        -------
+        WindSeries
+            A series of one period covering all times.
+        """
         return cls((WindPeriod(-math.inf, float(from_deg), float(speed_mps)),), height, waf)
 
     def perturbed(self, *, speed_factor: float = 1.0, direction_offset_deg: float = 0.0) -> WindSeries:
@@ -94,7 +125,27 @@ class WindSeries:
 
 def slope_from_dem(dem: np.ndarray, cell_size: float) -> tuple[np.ndarray, np.ndarray]:
     """(tan(slope), upslope direction in degrees clockwise from north) of a north-up DEM
-    (metres) by central differences (``numpy.gradient``; NaNs become flat)."""
+    (metres) by central differences (``numpy.gradient``; NaNs become flat).
+
+    Parameters
+    ----------
+    dem
+        2-D elevation raster, metres, north-up; NaN cells are set to the mean elevation.
+    cell_size
+        Pixel size, metres.
+
+    Returns
+    -------
+    tan_slope : numpy.ndarray
+        tan(slope) per cell, float64 (rise over run).
+    upslope_deg : numpy.ndarray
+        Upslope direction per cell, degrees clockwise from north in [0, 360).
+
+    Raises
+    ------
+    ConfigError
+        If ``dem`` is not 2-D.
+    """
     z = np.asarray(dem, dtype="float64")
     if z.ndim != 2:
         raise ConfigError(f"the DEM must be 2-D, got shape {z.shape}")
@@ -108,7 +159,32 @@ def slope_from_dem(dem: np.ndarray, cell_size: float) -> tuple[np.ndarray, np.nd
 
 @dataclass
 class SpreadInputs:
-    """Everything the physical model needs on one grid (north-up, square cells)."""
+    """Everything the physical model needs on one grid (north-up, square cells).
+
+    Parameters
+    ----------
+    fuel
+        (H, W) integer fuel-model codes (:mod:`geofire.spread.fuels`).
+    cell_size
+        Pixel size, metres.
+    moisture
+        Dead and live fuel moisture, fractions of dry weight
+        (:class:`geofire.spread.rothermel.FuelMoisture`).
+    tan_slope
+        (H, W) tan(slope), e.g. from :func:`slope_from_dem`; None = flat.
+    upslope_deg
+        (H, W) upslope direction, degrees clockwise from north.
+    adjustment
+        Spread-rate adjustment factor (> 0; scalar or (H, W)), e.g. calibrated.
+    wind_limit
+        Cap the effective mid-flame wind at ``0.9 I_R`` (Rothermel 1972).
+
+    Raises
+    ------
+    ConfigError
+        If ``fuel`` is not 2-D, a slope raster's shape differs from it, ``cell_size`` is not
+        positive or ``adjustment`` is not positive.
+    """
 
     fuel: np.ndarray  # int fuel-model codes (H, W)
     cell_size: float  # metres
@@ -179,7 +255,25 @@ def _surface_fire_cached(code: int, moisture: FuelMoisture):
 
 def build_slowness(inp: SpreadInputs, wind: WindSeries, *, block_rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Slowness ``(P, 3, H, W)`` float32 and period start times (P,) for the solver, computed
-    in row blocks of about a million cells to bound the temporary memory."""
+    in row blocks of about a million cells to bound the temporary memory.
+
+    Parameters
+    ----------
+    inp
+        Fuel, moisture, terrain and adjustment on the grid.
+    wind
+        The wind; one slowness field per period.
+    block_rows
+        Rows per block; default about 2**20 cells per block.
+
+    Returns
+    -------
+    slowness : numpy.ndarray
+        (P, 3, H, W) float32 ellipse slowness coefficients (s0, sx, sy), min/m;
+        ``s0 = inf`` in non-burnable cells.
+    period_start : numpy.ndarray
+        (P,) float64 period start times, minutes; the first is ``-inf``.
+    """
     from geofire.spread.mtt import ellipse_slowness
 
     h, w = inp.fuel.shape
@@ -201,8 +295,28 @@ def spread_arrival(inp: SpreadInputs, wind: WindSeries, start_time: np.ndarray, 
                    slowness: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Arrival time in minutes (float64, ``inf`` = not reached by ``max_time_min``).
 
-    ``start_time``: (H, W) minutes at which cells are burning (ignition / observed fire /
-    already burned area); ``inf`` elsewhere.
+    Parameters
+    ----------
+    inp
+        Fuel, moisture, terrain and adjustment on the grid.
+    wind
+        The wind (its period starts in the same minutes as ``start_time``).
+    start_time
+        (H, W) minutes at which cells are burning (ignition / observed fire / already burned
+        area); ``inf`` elsewhere.
+    max_time_min
+        Stop the spread at this time, minutes.
+    stencil_radius
+        Neighbourhood radius of the minimum-travel-time stencil, cells (3 = 32 neighbours).
+    any_angle
+        Use the any-angle anchors that remove the stencil's direction error.
+    slowness
+        Precomputed ``build_slowness(inp, wind)`` output, to reuse across runs.
+
+    Returns
+    -------
+    numpy.ndarray
+        (H, W) float64 arrival time, minutes; ``inf`` where not reached.
     """
     from geofire.spread.mtt import arrival_time
 
