@@ -15,9 +15,9 @@ from pathlib import Path
 from typing import Any
 
 from geofire import __version__
-from geofire.cli import roads as roads_commands
-from geofire.cli import watch as watch_commands
+from geofire.cli.roads import COMMANDS as ROADS_COMMANDS
 from geofire.cli.table import Command
+from geofire.cli.watch import COMMANDS as WATCH_COMMANDS
 from geofire.errors import GeofireError
 
 __all__ = ["COMMANDS", "build_parser", "main"]
@@ -226,8 +226,8 @@ COMMANDS: tuple[Command, ...] = (
     Command("schema", "print the workflow JSON Schema (for editors)", _add_schema_args, cmd_schema),
     Command("info", "versions of geofire, GDAL, PROJ, torch", _add_info_args, cmd_info),
     Command("synth", "generate the synthetic demo inputs", _add_synth_args, cmd_synth),
-    *roads_commands.COMMANDS,
-    *watch_commands.COMMANDS,
+    *ROADS_COMMANDS,
+    *WATCH_COMMANDS,
 )
 
 

@@ -149,6 +149,7 @@ _STEPS = "geofire.stages.satellite_steps"
 STAGE = Stage("satellite", Config, (
     Step("satellite", f"{_STEPS}:run_satellite", section="satellite", input_files=_scene_inputs,
          produces=_stacks, satellite_dependent=True,
+         produces_when=dict.fromkeys((P.S2_STACK_PRE, P.S2_MASKS_PRE), "satellite.pre_fire_scene set"),
          description="Sentinel-2 scene -> band stack + masks on the AOI grid"),
     Step("fire_products", f"{_STEPS}:run_fire_products", section="satellite", needs=(P.S2_STACK,),
          optional=(P.S2_MASKS, P.S2_STACK_PRE), input_files=_fire_inputs, satellite_dependent=True,

@@ -77,7 +77,22 @@ _HINTS = {
 
 
 def check_workflow(path: str | os.PathLike[str], *, check_files: bool = True) -> tuple[Workflow | None, list[WorkflowProblem]]:
-    """Validate a workflow file; returns the model (or None) and the list of problems."""
+    """Validate a workflow file: the schema, then the wiring of its steps.
+
+    Parameters
+    ----------
+    path
+        The workflow YAML file.
+    check_files
+        Require that input files named in it exist.
+
+    Returns
+    -------
+    workflow : Workflow or None
+        The validated model, None when there are problems.
+    problems : list of WorkflowProblem
+        Every problem found, each with its file and line.
+    """
     p = Path(path)
     shown = os.fspath(path)
     if not p.exists():
@@ -126,7 +141,25 @@ def _section_of(step: str) -> tuple[str, ...]:
 
 
 def load_workflow(path: str | os.PathLike[str], *, check_files: bool = True) -> Workflow:
-    """Load and validate; raises :class:`ConfigError` listing every problem, one per line."""
+    """Load and validate a workflow file.
+
+    Parameters
+    ----------
+    path
+        The workflow YAML file.
+    check_files
+        Require that input files named in it exist.
+
+    Returns
+    -------
+    Workflow
+        The validated model.
+
+    Raises
+    ------
+    geofire.errors.ConfigError
+        Listing every problem, one ``FILE:LINE: field: message`` per line.
+    """
     wf, problems = check_workflow(path, check_files=check_files)
     if problems:
         err = ConfigError("\n".join(str(pr) for pr in problems))

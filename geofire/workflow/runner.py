@@ -227,11 +227,38 @@ def run_workflow(
     progress: ProgressFn | None = None,
     workflow_path: str | os.PathLike[str] | None = None,
 ) -> RunResult:
-    """Run every enabled step of a workflow; returns what happened.
+    """Run every enabled step of a workflow into a new run folder.
 
-    ``out_root`` replaces ``outputs/NAME`` (default: ``./outputs/NAME``). ``force`` reruns every
-    step; ``from_step`` reruns that step and all later ones. A :class:`GeofireError` from a step
-    is re-raised after the manifest records the failure; ``latest`` is then left unchanged.
+    The wiring is checked first (:func:`geofire.workflow.wiring.check_wiring`); a step whose
+    cache key matches the previous successful run is skipped and its files linked in.
+
+    Parameters
+    ----------
+    workflow
+        The workflow YAML file, or a validated :class:`~geofire.workflow.schema.Workflow`.
+    out_root
+        Replaces ``outputs/NAME`` (default: ``./outputs/NAME``).
+    force
+        Rerun every step, ignoring the cache.
+    from_step
+        Rerun this step and every later one.
+    progress
+        Called as ``progress(event, step, message)``, event ``start``, ``message`` or ``done``.
+    workflow_path
+        The file ``workflow`` came from when it is a model (recorded in the manifest).
+
+    Returns
+    -------
+    RunResult
+        The run folder, its status and one record per step.
+
+    Raises
+    ------
+    geofire.errors.ConfigError
+        The workflow is invalid or its wiring incomplete (nothing is written).
+    geofire.errors.GeofireError
+        A step failed on its input; re-raised after the manifest records the failure, with
+        ``latest`` left on the previous good run.
     """
     if isinstance(workflow, Workflow):
         wf, wf_path = workflow, Path(workflow_path) if workflow_path else None
