@@ -168,7 +168,28 @@ def run_folder_assets(run_dir: str | Path, name: str, logical: Mapping[str, str 
 def catalog_run_folder(run_dir: str | Path, name: str, *, geometry: Any, synthetic: bool, reference_time: datetime,
                        observed_at: datetime | None = None) -> dict[str, Path]:
     """:func:`write_run_catalog` for every product file found in ``run_dir`` (logical names
-    from its ``manifest.json`` where present)."""
+    from its ``manifest.json`` where present).
+
+    Parameters
+    ----------
+    run_dir
+        The run folder; its parent holds the AOI catalog, which is (re)built.
+    name
+        Workflow name, recorded in the item.
+    geometry
+        AOI footprint: a shapely geometry (or GeoJSON mapping) in lon/lat (CRS84), or None.
+    synthetic
+        Mark the item as made from synthetic inputs.
+    reference_time
+        The run's reference time (timezone-aware).
+    observed_at
+        Observation time used as the item's datetime; default ``reference_time``.
+
+    Returns
+    -------
+    dict of str to Path
+        ``stac_item``, ``stac_catalog`` and ``stac_root``: the files written.
+    """
     run = Path(run_dir)
     logical: dict[str, str] = {}
     try:

@@ -27,19 +27,40 @@ log = logging.getLogger(__name__)
 class CSRGraph:
     """CSR adjacency of a directed road graph.
 
-    Attributes
+    Build it with :meth:`from_networkx` or :meth:`from_arrays` rather than field by field.
+
+    Parameters
     ----------
-    indptr, heads : CSR arrays; out-slots of node ``i`` are ``indptr[i]:indptr[i+1]``.
-    tails : (m,) the node each slot leaves from.
-    length_m : (m,) edge length in metres.
-    edge_index : (m,) position of the slot's edge in ``edges`` (the original edge list).
-    x, y : (n,) node coordinates (map units of ``crs``).
-    node_ids : original node labels, ``node_index`` the reverse mapping.
-    edges : list of ``(u, v, key)`` in original order; ``geometry``: LineString per slot.
-    component : (n,) weakly connected component label.
-    chord_ratio : min over slots of length / straight-line distance (<= 1); keeps the A*
-        heuristic a lower bound even when lengths are rounded.
-    attrs : per-slot arrays of extra edge attributes (``condition``, ``speed_mps``, ``name``...).
+    indptr, heads
+        CSR arrays; out-slots of node ``i`` are ``indptr[i]:indptr[i+1]``.
+    tails
+        (m,) the node each slot leaves from.
+    length_m
+        (m,) edge length in metres.
+    edge_index
+        (m,) position of the slot's edge in ``edges`` (the original edge list).
+    x, y
+        (n,) node coordinates (map units of ``crs``).
+    node_ids
+        Original node labels; :attr:`node_index` is the reverse mapping.
+    edges_
+        ``(u, v, key)`` of every edge in original order, or None to derive them on first use
+        of :attr:`edges`.
+    geometry
+        LineString per slot, or None.
+    crs
+        CRS of the coordinates (projected, metres), or None.
+    component
+        (n,) weakly connected component label.
+    chord_ratio
+        Min over slots of length / straight-line distance (<= 1); keeps the A* heuristic a
+        lower bound even when lengths are rounded.
+    attrs
+        Per-slot arrays of extra edge attributes (``condition``, ``speed_mps``, ``name``...).
+    build_seconds
+        Time taken to build the view, seconds.
+    _reverse, _node_index
+        Caches of the reverse CSR and of :attr:`node_index`; leave them None.
     """
 
     indptr: np.ndarray
@@ -134,7 +155,28 @@ class CSRGraph:
     @classmethod
     def from_networkx(cls, G: nx.MultiDiGraph, *, attrs: tuple[str, ...] = ("condition", "speed_mps", "walk_speed_mps", "name", "highway", "ndvi")) -> CSRGraph:
         """Build from an osmnx-convention graph. Requires a projected (metric) ``G.graph['crs']``
-        and node ``x``/``y``; edges without ``length`` get their geometry length (or chord)."""
+        and node ``x``/``y``; edges without ``length`` get their geometry length (or chord).
+
+        Parameters
+        ----------
+        G
+            The road graph; edges without ``geometry`` get the straight line between their
+            nodes.
+        attrs
+            Edge attributes copied into :attr:`attrs` (those no edge carries are skipped).
+
+        Returns
+        -------
+        CSRGraph
+            The CSR view, one slot per edge.
+
+        Raises
+        ------
+        CRSError
+            If the graph has no CRS or it is not projected.
+        InputDataError
+            If the graph has no nodes or a node lacks ``x``/``y``.
+        """
         import shapely
         from pyproj import CRS
 

@@ -77,6 +77,15 @@ class TravelModel:
     ``speeds[condition]`` (condition label ``good``/``poor``/..., case-insensitive;
     ``unknown`` for edges without a condition). ``use_edge_speed=False`` uses the table for
     every edge.
+
+    Parameters
+    ----------
+    mode
+        ``"drive"`` or ``"walk"``.
+    speeds
+        ``{condition: speed}``, m/s.
+    use_edge_speed
+        Prefer each edge's own speed attribute for the mode.
     """
 
     mode: str = "drive"
@@ -85,6 +94,27 @@ class TravelModel:
 
     @classmethod
     def for_mode(cls, mode: str, speeds: dict[str, float] | None = None, *, use_edge_speed: bool | None = None) -> TravelModel:
+        """The travel model of a mode, its default speeds (:data:`DEFAULT_SPEEDS`) updated.
+
+        Parameters
+        ----------
+        mode
+            ``"drive"`` or ``"walk"``.
+        speeds
+            ``{condition: speed}`` overrides, m/s (conditions case-insensitive).
+        use_edge_speed
+            Prefer each edge's own speed attribute; default True.
+
+        Returns
+        -------
+        TravelModel
+            The model with the merged speed table.
+
+        Raises
+        ------
+        ConfigError
+            If the mode is unknown or a speed is not a finite number > 0.
+        """
         if mode not in DEFAULT_SPEEDS:
             raise ConfigError(f"unknown travel mode {mode!r}; use 'walk' or 'drive'")
         sp = dict(DEFAULT_SPEEDS[mode])
@@ -117,7 +147,17 @@ class TravelModel:
 
 @dataclass(frozen=True)
 class Place:
-    """A named point in map coordinates (start position or shelter)."""
+    """A named point in map coordinates (start position or shelter).
+
+    Parameters
+    ----------
+    id
+        Identifier used in results and messages.
+    x, y
+        Position in the road graph's CRS, map units (metres).
+    name
+        Human-readable name.
+    """
 
     id: str
     x: float
@@ -235,9 +275,22 @@ class RoutePlanner:
         Required time between leaving an edge and the fire reaching it.
     sample_spacing_m
         Sampling step along edges for closing times (default: half a pixel).
+    travel_time_s
+        Travel time of every CSR slot, seconds, instead of ``travel``'s ``length / speed``.
+    closes_s
+        Closing time of every CSR slot, seconds since the reference time (``inf`` = never),
+        used unless ``arrival_min`` is given.
     landmarks
         Number of ALT landmarks (0 = straight-line bound only); worth it on big graphs with many
         queries (:mod:`geofire.routing.landmarks`).
+
+    Raises
+    ------
+    ConfigError
+        If ``safety_margin_s`` is negative, ``travel_time_s`` does not have one value per
+        slot, or ``arrival_min`` comes without ``grid``.
+    InputDataError
+        If the arrival raster does not match its grid or is in another CRS than the graph.
     """
 
     def __init__(self, csr: CSRGraph, travel: TravelModel, *, arrival_min: np.ndarray | None = None,
@@ -314,7 +367,24 @@ class RoutePlanner:
         return self._twin
 
     def snap(self, x: float, y: float) -> Snap:
-        """Snap a map point onto the nearest edge (its projection on the edge geometry)."""
+        """Snap a map point onto the nearest edge (its projection on the edge geometry).
+
+        Parameters
+        ----------
+        x, y
+            Map coordinates in the graph's CRS.
+
+        Returns
+        -------
+        Snap
+            The projected point, its distance to ``(x, y)`` in metres, the slot and its twin,
+            the fraction along the slot and, within 1 cm of an end, that node (else -1).
+
+        Raises
+        ------
+        InputDataError
+            If the graph has no edges.
+        """
         import shapely
 
         csr = self.csr
@@ -563,9 +633,27 @@ class RoutePlanner:
                           query: _Query | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Query]:
         """Latest safe time to be at every node (and at each start) and still reach a shelter.
 
-        Returns ``(latest_s, next_node, shelter_index, query)``; arrays cover the real nodes then
-        the query's virtual nodes; ``shelter_index[i]`` is the shelter the latest departure
-        leads to (-1 = none)."""
+        Parameters
+        ----------
+        shelters
+            Destinations.
+        starts
+            Start positions, snapped into the graph as extra (virtual) nodes.
+        query
+            The snapped query of an earlier call (its fourth return value) to reuse.
+
+        Returns
+        -------
+        latest_s : numpy.ndarray
+            Latest safe time per node, seconds since the reference time (``-inf`` = no safe
+            time, ``inf`` = never threatened); real nodes, then the query's virtual nodes.
+        next_node : numpy.ndarray
+            Node to go to next from each node on that latest route.
+        shelter_index : numpy.ndarray
+            Index into ``shelters`` of the shelter the latest departure leads to (-1 = none).
+        query
+            The snapped query, for :meth:`route_many` (``latest=``).
+        """
         from geofire.routing.kernels import latest_departure
 
         q = query or self._prepare(starts, shelters)
@@ -581,7 +669,35 @@ class RoutePlanner:
 
     def route(self, start: Place, shelters: Sequence[Place], *, depart_s: float = 0.0, k: int = 1,
               max_overlap: float = 0.7, penalty: float = 1.5) -> EvacuationResult:
-        """Fastest fire-safe route (plus up to ``k-1`` diverse alternatives) from one start."""
+        """Fastest fire-safe route (plus up to ``k-1`` diverse alternatives) from one start.
+
+        Parameters
+        ----------
+        start
+            The evacuee's position.
+        shelters
+            Destinations; the route goes to whichever is reached first.
+        depart_s
+            Departure time, seconds since the reference time.
+        k
+            Number of routes wanted (>= 1).
+        max_overlap
+            Largest fraction (0-1) of an alternative's length it may share with a kept route.
+        penalty
+            Factor on the cost of the road pieces of the last route found, per alternative
+            search (penalty method).
+
+        Returns
+        -------
+        EvacuationResult
+            Status, routes by arrival time, latest safe departure and, when nothing is safe,
+            a diagnosis per shelter.
+
+        Raises
+        ------
+        ConfigError
+            If ``shelters`` is empty, ``k < 1`` or ``max_overlap`` is outside [0, 1].
+        """
         return self.route_many([start], shelters, depart_s=depart_s, k=k, max_overlap=max_overlap,
                                penalty=penalty)[0]
 
@@ -599,7 +715,33 @@ class RoutePlanner:
                    penalty: float = 1.5, with_latest: bool = True,
                    latest: tuple[np.ndarray, np.ndarray, np.ndarray, _Query] | None = None) -> list[EvacuationResult]:
         """Route many evacuees (one search each; the graph view and snapping are shared).
-        ``latest``: the result of ``latest_departures(shelters, starts)`` to reuse."""
+
+        Parameters
+        ----------
+        starts
+            The evacuees' positions.
+        shelters
+            Destinations.
+        depart_s
+            Departure time, seconds since the reference time: one for all or one per start.
+        k, max_overlap, penalty
+            Number of routes per start and the alternative-route settings, as in :meth:`route`.
+        with_latest
+            Also compute each start's latest safe departure (NaN otherwise).
+        latest
+            The result of ``latest_departures(shelters, starts)`` to reuse.
+
+        Returns
+        -------
+        list of EvacuationResult
+            One per start, in order.
+
+        Raises
+        ------
+        ConfigError
+            If ``shelters`` is empty, ``k < 1``, ``max_overlap`` is outside [0, 1], or the
+            number of departure times does not match the starts.
+        """
         if not shelters:
             raise ConfigError("no shelters given: routing needs at least one destination")
         if k < 1:
