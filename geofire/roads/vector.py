@@ -45,6 +45,7 @@ import re
 import shutil
 import tempfile
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -125,6 +126,16 @@ def parse_maxspeed(value: Any) -> float | None:
 
     "50" and "50 km/h" are km/h, "30 mph" miles per hour, "10 knots" knots; with several values
     ("50;70") the first is used.
+
+    Parameters
+    ----------
+    value : Any
+        The tag value: a string, a number (km/h), None or NaN.
+
+    Returns
+    -------
+    float or None
+        The speed in m/s; None when missing, not a number or not positive.
     """
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return None
@@ -204,24 +215,71 @@ def read_road_lines(
 ) -> Any:
     """Read road lines from a vector file into a GeoDataFrame in a projected CRS.
 
-    Returns columns ``highway``, ``name``, ``oneway`` (+1/-1/0), ``maxspeed_mps`` (float or
-    NaN), ``bridge``, ``tunnel`` (bool), ``layer`` (int, 0 unless tagged), ``level`` (vertical
-    level used for noding: ``layer`` if tagged, else +1 bridge / -1 tunnel / 0), ``osmid``
-    (source feature id), ``geometry`` (LineString, exploded), ``is_osm`` in ``attrs``.
+    Parameters
+    ----------
+    path : str or os.PathLike
+        ``.osm.pbf`` / ``.osm`` (``.gz``, ``.bz2``) or any GDAL line layer (GeoJSON, GPKG,
+        Shapefile; ``.gz`` read through ``/vsigzip/``).
+    crs : Any, optional
+        Output CRS (projected; anything :meth:`pyproj.CRS.from_user_input` takes). Default:
+        the UTM zone of the data's centre.
+    layer : str or None, optional
+        Layer to read (default: ``lines`` for OSM, the first layer otherwise).
+    highway_types : iterable of str or None, optional
+        Road classes to keep (default :data:`DEFAULT_HIGHWAY_TYPES`).
+    highway_field : str or None, optional
+        Column holding the road class for generic files (case-insensitive; default
+        ``highway`` if present).
+
+    Returns
+    -------
+    GeoDataFrame
+        Columns ``highway``, ``name``, ``oneway`` (+1/-1/0), ``maxspeed_mps`` (m/s, NaN when
+        untagged), ``bridge``, ``tunnel`` (bool), ``layer`` (int, 0 unless tagged), ``level``
+        (vertical level used for noding: ``layer`` if tagged, else +1 bridge / -1 tunnel / 0),
+        ``osmid`` (source feature id), ``geometry`` (2-D LineStrings, multi-lines exploded);
+        ``attrs`` holds ``is_osm`` and ``source`` (the path).
+
+    Raises
+    ------
+    InputDataError
+        The file is missing or unreadable, ``highway_field`` is not a column, or (without
+        ``crs``) no road line is left after the class filter.
+    CRSError
+        The file has no CRS, or ``crs`` is not projected.
     """
-    import contextlib
-
-    import geopandas as gpd
-    import pyogrio
     import shapely
-
-    from geofire.aoi import utm_crs_for
 
     p = Path(path)
     if not p.exists():
         raise InputDataError(f"{p}: road vector file not found")
     osm = _is_osm(p)
     keep = set(DEFAULT_HIGHWAY_TYPES if highway_types is None else highway_types)
+    df = _read_vector_file(p, osm, layer)
+    if df.crs is None:
+        raise CRSError(f"{p}: the vector file has no CRS; set one (e.g. ogr2ogr -a_srs EPSG:4326)")
+    n_in = len(df)
+    fields = _Fields(df)
+    highway, is_road = _road_classes(p, fields, highway_field)
+    mask = np.array([r and h in keep for r, h in zip(is_road, highway, strict=True)], dtype=bool)
+    out = _road_frame(fields, highway)[mask]
+    out = out[~out.geometry.isna() & ~out.geometry.is_empty]
+    out = out[out.geom_type.isin(["LineString", "MultiLineString"])]
+    out = out.explode(index_parts=False, ignore_index=True)
+    out = out.to_crs(_target_crs(out, crs, p, keep))
+    out.geometry = shapely.force_2d(out.geometry.values)
+    out.attrs["is_osm"] = osm
+    out.attrs["source"] = str(p)
+    log.info("%s: %d of %d lines are roads of the kept classes", p.name, len(out), n_in)
+    return out
+
+
+def _read_vector_file(p: Path, osm: bool, layer: str | None) -> Any:
+    """The file's features as a GeoDataFrame (OSM: the ``lines`` layer unless ``layer`` is given)."""
+    import contextlib
+
+    import pyogrio
+
     with contextlib.ExitStack() as stack:
         if osm:
             src = _open_osm(p, stack)
@@ -231,55 +289,81 @@ def read_road_lines(
             src = str(p)
         try:
             if osm:
-                df = pyogrio.read_dataframe(src, layer=layer or "lines")
-            else:
-                df = pyogrio.read_dataframe(src, layer=layer)
+                return pyogrio.read_dataframe(src, layer=layer or "lines")
+            return pyogrio.read_dataframe(src, layer=layer)
         except Exception as exc:
             raise InputDataError(
                 f"{p}: cannot read road vectors ({exc}). Supported: OSM .osm.pbf/.osm(.gz/.bz2), "
                 "GeoJSON, GeoPackage, Shapefile with LineString features."
             ) from exc
-    if df.crs is None:
-        raise CRSError(f"{p}: the vector file has no CRS; set one (e.g. ogr2ogr -a_srs EPSG:4326)")
-    n_in = len(df)
-    cols = {c.lower(): c for c in df.columns}
 
-    def col(name: str) -> Any:
-        c = cols.get(name)
-        return df[c] if c is not None else None
 
-    tags: list[dict[str, str]] = [_parse_hstore(t) for t in df["other_tags"]] if "other_tags" in df.columns else [{} for _ in range(n_in)]
+def _missing(v: Any) -> bool:
+    return v is None or (isinstance(v, float) and math.isnan(v))
 
-    def tag(name: str) -> list[Any]:
-        c = col(name)
+
+class _Fields:
+    """Case-insensitive columns of a feature table, and OSM tags from a column or ``other_tags``."""
+
+    def __init__(self, df: Any) -> None:
+        self.df = df
+        self.n = len(df)
+        self.cols = {c.lower(): c for c in df.columns}
+        self.tags: list[dict[str, str]] = ([_parse_hstore(t) for t in df["other_tags"]] if "other_tags" in df.columns
+                                           else [{} for _ in range(self.n)])
+
+    def col(self, name: str) -> Any:
+        c = self.cols.get(name)
+        return self.df[c] if c is not None else None
+
+    def tag(self, name: str) -> list[Any]:
+        c = self.col(name)
         if c is not None:
             vals = c.tolist()
-            return [v if v is not None and not (isinstance(v, float) and math.isnan(v)) else t.get(name)
-                    for v, t in zip(vals, tags, strict=True)]
-        return [t.get(name) for t in tags]
+            return [v if not _missing(v) else t.get(name) for v, t in zip(vals, self.tags, strict=True)]
+        return [t.get(name) for t in self.tags]
 
-    # --- road class ----------------------------------------------------------------------
+
+def _road_classes(p: Path, fields: _Fields, highway_field: str | None) -> tuple[list[Any], list[bool]]:
+    """Road class per feature (``highway``, EMS ``info`` codes, or ``road``) and whether it is a road."""
+    cols, n_in = fields.cols, fields.n
     hf = highway_field.lower() if highway_field else None
     if hf is not None and hf not in cols:
-        raise InputDataError(f"{p}: no column {highway_field!r} (columns: {', '.join(df.columns)})")
+        raise InputDataError(f"{p}: no column {highway_field!r} (columns: {', '.join(fields.df.columns)})")
     if hf is None and "highway" in cols:
         hf = "highway"
     if hf is not None:
-        highway = [None if v is None or (isinstance(v, float) and math.isnan(v)) else str(v) for v in col(hf)]
-        is_road = [h is not None for h in highway]
-    elif "obj_type" in cols:  # Copernicus EMS transportationL
-        ot = [str(v) for v in col("obj_type")]
-        info = [str(v) if v is not None else "" for v in (col("info") if "info" in cols else [""] * n_in)]
+        highway = [None if _missing(v) else str(v) for v in fields.col(hf)]
+        return highway, [h is not None for h in highway]
+    if "obj_type" in cols:  # Copernicus EMS transportationL
+        ot = [str(v) for v in fields.col("obj_type")]
+        info = [str(v) if v is not None else "" for v in (fields.col("info") if "info" in cols else [""] * n_in)]
         is_road = [o.strip().startswith("211") for o in ot]
-        highway = [CEMS_ROAD_CLASSES.get(i.split("-")[0].strip(), "road") for i in info]
         dropped = n_in - sum(is_road)
         if dropped:
             log.info("%s: dropped %d non-road EMS lines (railways, airfield runways, ...)", p.name, dropped)
-    else:
-        highway = ["road"] * n_in
-        is_road = [True] * n_in
-    mask = np.array([r and h in keep for r, h in zip(is_road, highway, strict=True)], dtype=bool)
+        return [CEMS_ROAD_CLASSES.get(i.split("-")[0].strip(), "road") for i in info], is_road
+    return ["road"] * n_in, [True] * n_in
 
+
+def _feature_ids(fields: _Fields) -> list[Any]:
+    """``osm_id`` as int (or str when not a number), else the row number."""
+    if "osm_id" not in fields.cols:
+        return list(range(fields.n))
+    ids: list[Any] = []
+    for v in fields.col("osm_id"):
+        try:
+            ids.append(int(v))
+        except (TypeError, ValueError):
+            ids.append(str(v))
+    return ids
+
+
+def _road_frame(fields: _Fields, highway: list[Any]) -> Any:
+    """The road attributes of every feature (before filtering), on the source geometry and CRS."""
+    import geopandas as gpd
+
+    tag = fields.tag
     oneway = [_oneway(o, j) for o, j in zip(tag("oneway"), tag("junction"), strict=True)]
     maxspeed = [parse_maxspeed(v) for v in tag("maxspeed")]
     bridge = [_truthy(v) for v in tag("bridge")]
@@ -287,46 +371,34 @@ def read_road_lines(
     layer_v = [_layer(v) for v in tag("layer")]
     level = [(lv if lv is not None else (1 if b else (-1 if t else 0)))
              for lv, b, t in zip(layer_v, bridge, tunnel, strict=True)]
-    names = [None if v is None or (isinstance(v, float) and math.isnan(v)) else str(v) for v in tag("name")]
-    if "osm_id" in cols:
-        ids: list[Any] = []
-        for v in col("osm_id"):
-            try:
-                ids.append(int(v))
-            except (TypeError, ValueError):
-                ids.append(str(v))
-    else:
-        ids = list(range(n_in))
-    out = gpd.GeoDataFrame(
+    names = [None if _missing(v) else str(v) for v in tag("name")]
+    return gpd.GeoDataFrame(
         {
             "highway": highway, "name": names, "oneway": oneway,
             "maxspeed_mps": [np.nan if m is None else m for m in maxspeed],
             "bridge": bridge, "tunnel": tunnel, "layer": [lv or 0 for lv in layer_v], "level": level,
-            "osmid": ids,
+            "osmid": _feature_ids(fields),
         },
-        geometry=df.geometry.values, crs=df.crs,
-    )[mask]
-    out = out[~out.geometry.isna() & ~out.geometry.is_empty]
-    out = out[out.geom_type.isin(["LineString", "MultiLineString"])]
-    out = out.explode(index_parts=False, ignore_index=True)
+        geometry=fields.df.geometry.values, crs=fields.df.crs,
+    )
+
+
+def _target_crs(out: Any, crs: Any, p: Path, keep: set[str]) -> Any:
+    """``crs`` checked to be projected, or the UTM zone of the centre of the lines."""
+    from pyproj import CRS
+
+    from geofire.aoi import utm_crs_for
+
     if crs is None:
         if len(out) == 0:
             raise InputDataError(f"{p}: no road lines (after the highway filter {sorted(keep)})")
         ll = out.to_crs(4326) if not out.crs.is_geographic else out
         b = ll.total_bounds
-        dst = utm_crs_for(0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]))
-    else:
-        from pyproj import CRS
-
-        dst = CRS.from_user_input(crs)
-        if not dst.is_projected:
-            raise CRSError(f"road graph CRS {dst.to_string()} is not projected; use metres (e.g. a UTM zone)")
-    out = out.to_crs(dst)
-    out.geometry = shapely.force_2d(out.geometry.values)
-    out.attrs["is_osm"] = osm
-    out.attrs["source"] = str(p)
-    log.info("%s: %d of %d lines are roads of the kept classes", p.name, len(out), n_in)
-    return out
+        return utm_crs_for(0.5 * (b[0] + b[2]), 0.5 * (b[1] + b[3]))
+    dst = CRS.from_user_input(crs)
+    if not dst.is_projected:
+        raise CRSError(f"road graph CRS {dst.to_string()} is not projected; use metres (e.g. a UTM zone)")
+    return dst
 
 
 def graph_from_vectors(
@@ -345,27 +417,40 @@ def graph_from_vectors(
 
     Parameters
     ----------
-    path
+    path : str or os.PathLike
         ``.osm.pbf`` / ``.osm`` (``.gz``, ``.bz2``) or any GDAL line layer (GeoJSON, GPKG...).
-    crs
+    crs : Any, optional
         Graph CRS (projected). Default: the UTM zone of the data's centre.
-    highway_types
+    highway_types : iterable of str or None, optional
         Road classes to keep (OSM ``highway`` values; EMS classes are mapped first with
         :data:`CEMS_ROAD_CLASSES`). Default :data:`DEFAULT_HIGHWAY_TYPES`.
-    default_speeds
+    default_speeds : mapping of str to float or None, optional
         ``{highway: m/s}`` overriding entries of :data:`DEFAULT_SPEEDS_MPS` (key ``default``
         for unknown classes). Used where no ``maxspeed`` is tagged.
-    layer
+    layer : str or None, optional
         Layer to read (default: ``lines`` for OSM, the first layer otherwise).
-    highway_field
+    highway_field : str or None, optional
         Column holding the road class for generic files (default ``highway`` if present).
-    node_crossings
+    node_crossings : bool or None, optional
         Add junctions where lines cross without a shared vertex (same vertical level only).
         Default: False for OSM (already noded), True for other files.
-    precision_m
+    precision_m : float, optional
         Snapping grid for coordinates (m): vertices closer than this are one point.
-    clip
-        Optional shapely geometry (in the graph CRS): keep only the parts of roads inside it.
+    clip : shapely geometry or None, optional
+        Keep only the parts of roads inside it (in the graph CRS).
+
+    Returns
+    -------
+    networkx.MultiDiGraph
+        The graph (see the module docstring); graph attributes ``crs``, ``simplified`` and
+        ``source`` (``path``).
+
+    Raises
+    ------
+    InputDataError
+        As :func:`read_road_lines` and :func:`graph_from_lines`.
+    CRSError
+        As :func:`read_road_lines`.
     """
     lines = read_road_lines(path, crs=crs, layer=layer, highway_types=highway_types,
                             highway_field=highway_field)
@@ -404,23 +489,65 @@ def graph_from_lines(
     node_crossings: bool = True,
     precision_m: float = 0.01,
 ) -> nx.MultiDiGraph:
-    """Build the graph from a GeoDataFrame as returned by :func:`read_road_lines` (projected
-    CRS, LineStrings; missing attribute columns get defaults)."""
-    import shapely
+    """Build the road graph from road lines (topology and speeds as in the module docstring).
 
+    Parameters
+    ----------
+    lines : GeoDataFrame
+        LineStrings in a projected CRS (metres), as returned by :func:`read_road_lines`;
+        missing attribute columns get defaults (``highway`` ``road``, two-way, no bridge or
+        tunnel, level 0, ``osmid`` the row number).
+    default_speeds : mapping of str to float or None, optional
+        ``{highway: m/s}`` overriding entries of :data:`DEFAULT_SPEEDS_MPS`.
+    node_crossings : bool, optional
+        Add junctions where lines of the same vertical level cross without a shared vertex.
+    precision_m : float, optional
+        Snapping grid for coordinates (m).
+
+    Returns
+    -------
+    networkx.MultiDiGraph
+        The graph in osmnx conventions (graph attributes ``crs`` and ``simplified``); empty
+        when no line has two vertices.
+
+    Raises
+    ------
+    InputDataError
+        ``precision_m`` is not positive, or a speed in ``default_speeds`` is not a positive number.
+    CRSError
+        ``lines`` has no CRS or a geographic one.
+    """
     if precision_m <= 0:
         raise InputDataError(f"precision_m must be > 0, got {precision_m}")
     if lines.crs is None or not lines.crs.is_projected:
         raise CRSError("graph_from_lines needs lines in a projected CRS (metres)")
     speeds = _speed_table(default_speeds)
+    attrs = _line_attributes(lines)
+    G = nx.MultiDiGraph(crs=lines.crs.to_string(), simplified=True)
+    segments = _segments(lines.geometry.values, attrs["highway"], precision_m)
+    if segments is None:
+        return G
+    segs, seg_feat = segments
+    if node_crossings:
+        segs, seg_feat = _split_at_crossings(segs, seg_feat, np.asarray(attrs["level"], dtype=np.int64), precision_m)
+    oneway = np.asarray(attrs["oneway"], dtype=np.int64)
+    topo = _Topology.build(segs, seg_feat, precision_m, _attribute_groups(attrs), oneway)
+    chains = topo.chains()  # (makes a node of one vertex of each closed loop without one)
+    _add_chains(G, topo, chains, attrs, speeds)
+    log.info("road graph: %d nodes, %d edges, %.1f km of road", G.number_of_nodes(),
+             G.number_of_edges(), total_length_km(G))
+    return G
+
+
+def _line_attributes(lines: Any) -> dict[str, list[Any]]:
+    """The per-line attribute columns of :func:`read_road_lines`, defaults for those missing."""
     n = len(lines)
 
     def column(name: str, default: Any) -> list[Any]:
         return lines[name].tolist() if name in lines.columns else [default] * n
 
-    highway = [h if isinstance(h, str) else "road" for h in column("highway", "road")]
-    attrs = {
-        "highway": highway,
+    return {
+        "highway": [h if isinstance(h, str) else "road" for h in column("highway", "road")],
         "name": column("name", None),
         "oneway": [int(o) for o in column("oneway", 0)],
         "maxspeed_mps": column("maxspeed_mps", np.nan),
@@ -428,28 +555,33 @@ def graph_from_lines(
         "tunnel": [bool(t) for t in column("tunnel", False)],
         "layer": [int(v) for v in column("layer", 0)],
         "level": [int(v) for v in column("level", 0)],
-        "osmid": column("osmid", None),
+        "osmid": column("osmid", None) if "osmid" in lines.columns else list(range(n)),
         "source": column("source", None),
     }
-    if "osmid" not in lines.columns:
-        attrs["osmid"] = list(range(n))
-    # importance order: the copy from the more important class wins when deduplicating
-    rank = {h: i for i, h in enumerate(_RANK)}
-    order = sorted(range(n), key=lambda i: rank.get(highway[i], len(_RANK)))
 
-    # attribute groups (edges only merge across vertices within a group)
+
+def _attribute_groups(attrs: dict[str, list[Any]]) -> np.ndarray:
+    """Group id per line: lines with equal attributes share one (edges merge across vertices
+    only within a group)."""
     group_key: dict[tuple[Any, ...], int] = {}
+    n = len(attrs["highway"])
     feat_group = np.empty(n, dtype=np.int64)
     for i in range(n):
         ms = attrs["maxspeed_mps"][i]
-        key = (highway[i], attrs["name"][i], attrs["oneway"][i], attrs["source"][i],
-               None if ms is None or (isinstance(ms, float) and math.isnan(ms)) else round(float(ms), 6),
+        key = (attrs["highway"][i], attrs["name"][i], attrs["oneway"][i], attrs["source"][i],
+               None if _missing(ms) else round(float(ms), 6),
                attrs["bridge"][i], attrs["tunnel"][i], attrs["layer"][i], attrs["level"][i])
         feat_group[i] = group_key.setdefault(key, len(group_key))
-    level = np.asarray(attrs["level"], dtype=np.int64)
+    return feat_group
 
-    # --- segments --------------------------------------------------------------------------
-    geoms = lines.geometry.values
+
+def _segments(geoms: Any, highway: list[str], precision_m: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Snapped vertex-to-vertex segments ``(x0, y0, x1, y1)`` and their line index, the lines of
+    the more important classes first (the copy that wins when deduplicating); None if none."""
+    import shapely
+
+    rank = {h: i for i, h in enumerate(_RANK)}
+    order = sorted(range(len(highway)), key=lambda i: rank.get(highway[i], len(_RANK)))
     coords_list = []
     seg_feat_list = []
     for i in order:
@@ -459,57 +591,73 @@ def graph_from_lines(
         c = np.round(c / precision_m) * precision_m
         coords_list.append(np.hstack([c[:-1], c[1:]]))
         seg_feat_list.append(np.full(len(c) - 1, i, dtype=np.int64))
-    G = nx.MultiDiGraph(crs=lines.crs.to_string(), simplified=True)
     if not coords_list:
-        return G
-    segs = np.vstack(coords_list)
-    seg_feat = np.concatenate(seg_feat_list)
+        return None
+    return np.vstack(coords_list), np.concatenate(seg_feat_list)
 
-    if node_crossings:
-        segs, seg_feat = _split_at_crossings(segs, seg_feat, level, precision_m)
 
-    # vertex ids
-    pts = np.vstack([segs[:, :2], segs[:, 2:]])
-    keys = np.round(pts / precision_m).astype(np.int64)
-    _, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    inv = inv.ravel()
-    m = len(segs)
-    a, b = inv[:m], inv[m:]
-    vxy = pts[first]
-    ok = a != b
-    a, b, seg_feat = a[ok], b[ok], seg_feat[ok]
-    # dedupe identical undirected segments, first (most important) copy wins
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    _, keep_idx = np.unique(np.stack([lo, hi], axis=1), axis=0, return_index=True)
-    keep_idx = np.sort(keep_idx)
-    a, b, seg_feat = a[keep_idx], b[keep_idx], seg_feat[keep_idx]
-    seg_group = feat_group[seg_feat]
-    nseg = len(a)
-    nv = len(vxy)
+@dataclass
+class _Topology:
+    """Deduplicated segments between vertex ids ``a`` -> ``b`` (digitised direction), the vertex
+    coordinates, the vertex -> segment incidence (CSR: ``inc[ptr[v]:ptr[v + 1]]``) and which
+    vertices are graph nodes."""
 
-    # incidence (CSR): vertex -> segments
-    ends = np.concatenate([a, b])
-    seg_of = np.concatenate([np.arange(nseg), np.arange(nseg)])
-    deg = np.bincount(ends, minlength=nv)
-    order_v = np.argsort(ends, kind="stable")
-    inc = seg_of[order_v]
-    ptr = np.concatenate([[0], np.cumsum(deg)])
+    a: np.ndarray
+    b: np.ndarray
+    seg_feat: np.ndarray
+    vxy: np.ndarray
+    inc: np.ndarray
+    ptr: np.ndarray
+    is_node: np.ndarray
 
-    # node vertices: degree != 2, attribute change, or a one-way direction flip
-    is_node = deg != 2
-    two = np.flatnonzero(deg == 2)
-    s1 = inc[ptr[two]]
-    s2 = inc[ptr[two] + 1]
-    diff = seg_group[s1] != seg_group[s2]
-    ow = np.asarray(attrs["oneway"], dtype=np.int64)[seg_feat[s1]] != 0
-    # for one-way chains, the vertex must be the end of one segment and the start of the other
-    flip = ow & ~(((b[s1] == two) & (a[s2] == two)) | ((b[s2] == two) & (a[s1] == two)))
-    is_node[two[diff | flip]] = True
+    @classmethod
+    def build(cls, segs: np.ndarray, seg_feat: np.ndarray, precision_m: float, feat_group: np.ndarray,
+              oneway: np.ndarray) -> _Topology:
+        # vertex ids
+        pts = np.vstack([segs[:, :2], segs[:, 2:]])
+        keys = np.round(pts / precision_m).astype(np.int64)
+        _, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+        inv = inv.ravel()
+        m = len(segs)
+        a, b = inv[:m], inv[m:]
+        vxy = pts[first]
+        ok = a != b
+        a, b, seg_feat = a[ok], b[ok], seg_feat[ok]
+        # dedupe identical undirected segments, first (most important) copy wins
+        lo, hi = np.minimum(a, b), np.maximum(a, b)
+        _, keep_idx = np.unique(np.stack([lo, hi], axis=1), axis=0, return_index=True)
+        keep_idx = np.sort(keep_idx)
+        a, b, seg_feat = a[keep_idx], b[keep_idx], seg_feat[keep_idx]
+        nseg = len(a)
+        # incidence (CSR): vertex -> segments
+        ends = np.concatenate([a, b])
+        seg_of = np.concatenate([np.arange(nseg), np.arange(nseg)])
+        deg = np.bincount(ends, minlength=len(vxy))
+        inc = seg_of[np.argsort(ends, kind="stable")]
+        ptr = np.concatenate([[0], np.cumsum(deg)])
+        is_node = _node_vertices(a, b, deg, inc, ptr, feat_group[seg_feat], oneway[seg_feat])
+        return cls(a, b, seg_feat, vxy, inc, ptr, is_node)
 
-    visited = np.zeros(nseg, dtype=bool)
-    chains: list[tuple[list[int], list[int]]] = []  # (vertex list, segment list)
+    def chains(self) -> list[tuple[list[int], list[int]]]:
+        """Every segment in exactly one chain ``(vertex list, segment list)`` from node to node;
+        closed loops without any node get one of their vertices made a node."""
+        visited = np.zeros(len(self.a), dtype=bool)
+        chains: list[tuple[list[int], list[int]]] = []
+        for nv_ in np.flatnonzero(self.is_node).tolist():
+            for k in range(int(self.ptr[nv_]), int(self.ptr[nv_ + 1])):
+                sk = int(self.inc[k])
+                if not visited[sk]:
+                    chains.append(self._walk(nv_, sk, visited))
+        for sk in range(len(self.a)):
+            if not visited[sk]:
+                v0 = int(self.a[sk])
+                self.is_node[v0] = True
+                chains.append(self._walk(v0, sk, visited))
+        return chains
 
-    def walk(start_v: int, s: int) -> None:
+    def _walk(self, start_v: int, s: int, visited: np.ndarray) -> tuple[list[int], list[int]]:
+        """The chain leaving ``start_v`` along segment ``s``, up to the next node (or back)."""
+        a, b, inc, ptr, is_node = self.a, self.b, self.inc, self.ptr, self.is_node
         vs = [start_v]
         ss = []
         v = start_v
@@ -525,73 +673,94 @@ def graph_from_lines(
             if visited[nxt]:
                 break
             v, s = int(w), int(nxt)
-        chains.append((vs, ss))
+        return vs, ss
 
-    for nv_ in np.flatnonzero(is_node).tolist():
-        for k in range(int(ptr[nv_]), int(ptr[nv_ + 1])):
-            sk = int(inc[k])
-            if not visited[sk]:
-                walk(nv_, sk)
-    # closed loops without any node: make one of their vertices a node
-    for sk in range(nseg):
-        if not visited[sk]:
-            v0 = int(a[sk])
-            is_node[v0] = True
-            walk(v0, sk)
 
-    # --- graph ----------------------------------------------------------------------------
-    node_vertices = np.flatnonzero(is_node)
+def _node_vertices(a: np.ndarray, b: np.ndarray, deg: np.ndarray, inc: np.ndarray, ptr: np.ndarray,
+                   seg_group: np.ndarray, seg_oneway: np.ndarray) -> np.ndarray:
+    """Node vertices: degree != 2, an attribute change, or a one-way direction flip."""
+    is_node = deg != 2
+    two = np.flatnonzero(deg == 2)
+    s1 = inc[ptr[two]]
+    s2 = inc[ptr[two] + 1]
+    diff = seg_group[s1] != seg_group[s2]
+    ow = seg_oneway[s1] != 0
+    # for one-way chains, the vertex must be the end of one segment and the start of the other
+    flip = ow & ~(((b[s1] == two) & (a[s2] == two)) | ((b[s2] == two) & (a[s1] == two)))
+    is_node[two[diff | flip]] = True
+    return is_node
+
+
+def _add_chains(G: nx.MultiDiGraph, topo: _Topology, chains: list[tuple[list[int], list[int]]],
+                attrs: dict[str, list[Any]], speeds: dict[str, float]) -> None:
+    """The nodes and, per chain, one edge per direction a vehicle may drive."""
+    import shapely
+
+    node_vertices = np.flatnonzero(topo.is_node)
     node_id = {int(v): i for i, v in enumerate(node_vertices)}
     for v in node_vertices:
-        G.add_node(node_id[int(v)], x=float(vxy[v, 0]), y=float(vxy[v, 1]))
+        G.add_node(node_id[int(v)], x=float(topo.vxy[v, 0]), y=float(topo.vxy[v, 1]))
     street_count = dict.fromkeys(node_id.values(), 0)
     for vs, ss in chains:
-        f = int(seg_feat[ss[0]])
-        line = shapely.linestrings(vxy[vs])
-        length = float(shapely.length(line))
-        fids = list(dict.fromkeys(attrs["osmid"][int(seg_feat[s])] for s in ss))
-        ms = attrs["maxspeed_mps"][f]
-        hw = highway[f]
-        speed = ms if ms is not None and not (isinstance(ms, float) and math.isnan(ms)) else speeds.get(hw, speeds["default"])
-        base = {
-            "osmid": fids[0] if len(fids) == 1 else fids,
-            "highway": hw,
-            "oneway": bool(attrs["oneway"][f] != 0),
-            "length": length,
-            "bridge": attrs["bridge"][f],
-            "tunnel": attrs["tunnel"][f],
-            "layer": attrs["layer"][f],
-            "speed_mps": float(speed),
-            "travel_time_s": length / float(speed),
-        }
-        if attrs["name"][f] is not None:
-            base["name"] = attrs["name"][f]
-        if isinstance(attrs["source"][f], str):
-            base["source"] = attrs["source"][f]
+        f = int(topo.seg_feat[ss[0]])
+        line = shapely.linestrings(topo.vxy[vs])
+        base = _edge_attributes(attrs, f, [int(topo.seg_feat[s]) for s in ss], float(shapely.length(line)), speeds)
         n_u, n_v = node_id[int(vs[0])], node_id[int(vs[-1])]
         street_count[n_u] += 1
         street_count[n_v] += 1
         ow = attrs["oneway"][f]
-        # direction of the chain relative to the digitised direction of its first segment
-        forward = a[ss[0]] == vs[0]
         if ow == 0:
             G.add_edge(n_u, n_v, geometry=line, reversed=False, **base)
             G.add_edge(n_v, n_u, geometry=shapely.reverse(line), reversed=True, **base)
+        # one-way: along the chain when its direction (that of its first segment's digitising)
+        # agrees with the one-way direction
+        elif (ow == 1) == bool(topo.a[ss[0]] == vs[0]):
+            G.add_edge(n_u, n_v, geometry=line, reversed=False, **base)
         else:
-            along = (ow == 1) == bool(forward)
-            if along:
-                G.add_edge(n_u, n_v, geometry=line, reversed=False, **base)
-            else:
-                G.add_edge(n_v, n_u, geometry=shapely.reverse(line), reversed=False, **base)
+            G.add_edge(n_v, n_u, geometry=shapely.reverse(line), reversed=False, **base)
     nx.set_node_attributes(G, street_count, "street_count")
-    log.info("road graph: %d nodes, %d edges, %.1f km of road", G.number_of_nodes(),
-             G.number_of_edges(), total_length_km(G))
-    return G
+
+
+def _edge_attributes(attrs: dict[str, list[Any]], f: int, feats: list[int], length: float,
+                     speeds: dict[str, float]) -> dict[str, Any]:
+    """The attributes of a chain's edges from its first line ``f`` (ids of all lines ``feats``)."""
+    fids = list(dict.fromkeys(attrs["osmid"][i] for i in feats))
+    ms = attrs["maxspeed_mps"][f]
+    hw = attrs["highway"][f]
+    speed = ms if not _missing(ms) else speeds.get(hw, speeds["default"])
+    base = {
+        "osmid": fids[0] if len(fids) == 1 else fids,
+        "highway": hw,
+        "oneway": bool(attrs["oneway"][f] != 0),
+        "length": length,
+        "bridge": attrs["bridge"][f],
+        "tunnel": attrs["tunnel"][f],
+        "layer": attrs["layer"][f],
+        "speed_mps": float(speed),
+        "travel_time_s": length / float(speed),
+    }
+    if attrs["name"][f] is not None:
+        base["name"] = attrs["name"][f]
+    if isinstance(attrs["source"][f], str):
+        base["source"] = attrs["source"][f]
+    return base
 
 
 def total_length_km(G: nx.MultiDiGraph) -> float:
-    """Length of the road network in km, each physical stretch counted once (two-way roads
-    have an edge per direction; the ``reversed`` copy is skipped)."""
+    """Length of the road network, each physical stretch counted once.
+
+    Two-way roads have an edge per direction; the ``reversed`` copy is skipped.
+
+    Parameters
+    ----------
+    G : networkx.MultiDiGraph
+        A road graph with edge attribute ``length`` (m).
+
+    Returns
+    -------
+    float
+        The length in km.
+    """
     return sum(d["length"] for _, _, d in G.edges(data=True) if not d.get("reversed", False)) / 1000.0
 
 
