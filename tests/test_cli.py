@@ -66,3 +66,35 @@ def test_run_user_error_exit_code_2_without_traceback(tmp_path):
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert "aoi: file not found" in proc.stderr
+
+
+def test_validate_rejects_broken_wiring_before_running(tmp_path, aoi_file, capsys):
+    """Routing without a fire forecast: `validate` names the step and the product, and `run`
+    refuses before it creates a run folder."""
+    roads = tmp_path / "roads.geojson"
+    roads.write_text(json.dumps({"type": "FeatureCollection", "features": [{
+        "type": "Feature", "properties": {"highway": "primary"},
+        "geometry": {"type": "LineString", "coordinates": [[119.9, 28.6], [120.1, 28.7]]}}]}))
+    wf = tmp_path / "w.yaml"
+    wf.write_text(
+        f"name: x\naoi: {aoi_file}\nreference_time: 2022-08-24T06:00:00Z\n"
+        "routing:\n"
+        f"  road_vectors: {roads}\n"
+        "  starts: [{id: a, lon: 119.95, lat: 28.62}]\n"
+        "  shelters: [{id: s, lon: 120.05, lat: 28.68}]\n"
+    )
+    assert main(["validate", str(wf)]) == 2
+    err = capsys.readouterr().err
+    assert f"{wf}:4: routing: step 'routing' (section 'routing') needs 'fire_arrival'" in err
+    assert "add the 'fire_spread' section" in err
+    out = tmp_path / "out"
+    assert main(["run", str(wf), "--out", str(out)]) == 2
+    assert "needs 'fire_arrival'" in capsys.readouterr().err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_flags_after_the_subcommand(tmp_path, aoi_file, capsys):
+    wf = tmp_path / "w.yaml"
+    wf.write_text(f"name: x\naoi: {aoi_file}\nreference_time: 2022-08-24T06:00:00Z\n")
+    assert main(["validate", str(wf), "-q"]) == 0
+    assert main(["-v", "validate", str(wf)]) == 0

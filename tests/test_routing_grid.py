@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -189,7 +191,14 @@ def test_dynamic_with_the_fire_spread_ca():
 
 def test_classified_grid_from_real_ems_roads():
     """The paper-figure grid: real EMSR408 AOI05 roads, good classes green, cart tracks white."""
-    from geofire.routing.paper_figures import _largest_component, classified_grid
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "paper_figures.py"
+    spec = importlib.util.spec_from_file_location("paper_figures", path)
+    assert spec is not None and spec.loader is not None
+    paper_figures = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(paper_figures)
+    _largest_component, classified_grid = paper_figures._largest_component, paper_figures.classified_grid
 
     cl, grid = classified_grid((152.5845, -30.1595), half_size_m=3000.0, res_m=25.0)
     assert 240 <= cl.shape[0] <= 241 and cl.shape[0] == cl.shape[1] and grid.crs.to_epsg() == 32756  # snapped bounds

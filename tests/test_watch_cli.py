@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import shutil
+from pathlib import Path
 
 import pytest
 from test_watch_support import age, calls, load_stand_in, make_safe, stand_in_steps
@@ -95,3 +96,38 @@ def test_schedule_rejects_bad_interval(tmp_path, aoi_file, capsys):
     wf = _plain_workflow(tmp_path, aoi_file)
     assert cli.main(["schedule", "--every", "7", str(wf)]) == 2
     assert "divisor of 60" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("on_path", [True, False])
+def test_schedule_unit_command_runs(tmp_path, aoi_file, monkeypatch, capsys, on_path):
+    """The ExecStart a unit carries is a command that exists: run it (one watch round over an
+    empty inbox), with and without the ``geofire`` script on PATH."""
+    import shlex
+    import shutil
+    import subprocess
+    import sys
+
+    from geofire.cli import watch as watch_commands
+
+    import os
+
+    if on_path:  # the environment's own bin folder, where pip puts the script
+        monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+        assert shutil.which("geofire") is not None
+    else:
+        monkeypatch.setattr(shutil, "which", lambda name: None)
+    wf = tmp_path / "plain.yaml"
+    # watch replaces satellite.scene by each new pass; any existing file stands in for it here
+    wf.write_text(f"name: plain\naoi: {aoi_file}\nreference_time: 2022-08-24T06:00:00Z\n"
+                  f"satellite:\n  scene: {aoi_file}\n")
+    inbox = tmp_path / "inbox"
+    inbox.mkdir()
+    service, _ = watch_commands.systemd_units([wf], every_min=30, workdir=tmp_path,
+                                              state=tmp_path / "watch.sqlite", outputs=tmp_path / "outputs",
+                                              extra=["--inbox", str(inbox)])
+    argv = shlex.split(next(ln for ln in service.splitlines() if ln.startswith("ExecStart="))[len("ExecStart="):])
+    assert argv[:3] == [sys.executable, "-m", "geofire"] if not on_path else argv[0].endswith("geofire")
+    r = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                       env={**os.environ, "PATH": os.environ["PATH"]})
+    assert r.returncode == 0, r.stderr
+    assert "0 new scene(s)" in r.stdout

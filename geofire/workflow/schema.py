@@ -30,7 +30,7 @@ class Workflow(Section):
 
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
                       description="Workflow name: names the run folder outputs/NAME/ and NAME.gpkg")
-    description: str = ""
+    description: str = Field("", description="One line saying what the workflow is for")
     synthetic: bool = Field(False, description="Inputs are synthetic: every output says so")
     aoi: InputPath = Field(description="AOI polygon file (GeoJSON, GeoPackage...) in any CRS")
     crs: str | None = Field(None, description="Processing CRS (projected, metres); default: the AOI's UTM zone")
@@ -40,11 +40,16 @@ class Workflow(Section):
     resolution_m: float = Field(10.0, gt=0, le=1000, description="Processing grid resolution in metres")
     margin_m: float = Field(0.0, ge=0, description="Extra margin around the AOI bounds, metres")
 
-    satellite: satellite_stage.Config | None = None
-    roads: roads_stage.Config | None = None
-    fire_spread: spread_stage.Config | None = None
-    routing: routing_stage.Config | None = None
-    outputs: export_stage.Config = Field(default_factory=export_stage.Config)
+    satellite: satellite_stage.Config | None = Field(
+        None, description="Sentinel-2 scene -> fire products (steps satellite, fire_products)")
+    roads: roads_stage.Config | None = Field(
+        None, description="UAV ortho and/or road vectors -> rated road graph (steps roads, road_graph)")
+    fire_spread: spread_stage.Config | None = Field(
+        None, description="Fire arrival-time forecast from the detected fire (step fire_spread)")
+    routing: routing_stage.Config | None = Field(
+        None, description="Escape routes ahead of the forecast fire (step routing)")
+    outputs: export_stage.Config = Field(default_factory=export_stage.Config,
+                                         description="GIS outputs of the run (step export)")
     watch: WatchConfig | None = Field(
         None, description="Where `geofire watch` looks for new satellite passes (inbox folders, STAC)")
 

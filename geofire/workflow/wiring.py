@@ -12,8 +12,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from geofire.stages import ALL_STEPS
-from geofire.stages.contract import Step
+from geofire.stages import ALL_STEPS, stage_of
+from geofire.stages.contract import Step, matches
 
 __all__ = ["WiringProblem", "check_wiring", "enabled_steps", "producers_of"]
 
@@ -75,12 +75,24 @@ def producers_of(product: str, workflow: Any, steps: Sequence[Step] | None = Non
     """
     out = []
     for s in ALL_STEPS if steps is None else steps:
-        try:
-            if s.may_write(product, workflow):
-                out.append(s)
-        except AttributeError:  # config-dependent declaration of a section the workflow lacks
-            continue
+        if s.may_write(product, workflow) if s.config_of(workflow) is not None or s.section is None \
+                else _may_write_by_default(s, product):
+            out.append(s)
     return out
+
+
+def _may_write_by_default(step: Step, product: str) -> bool:
+    """Whether a step of a section the workflow lacks would write ``product`` with that
+    section's default settings (what adding the section would give)."""
+    if product in step.produces_when or matches(product, step.may_produce):
+        return True
+    if not callable(step.produces):
+        return product in step.produces
+    try:
+        defaults = stage_of(step.section or "").config.model_construct()  # defaults, unvalidated
+        return product in step.produces(defaults)
+    except (KeyError, AttributeError):  # no stage, or the declaration needs a required field
+        return False
 
 
 def check_wiring(workflow: Any, steps: Sequence[Step] | None = None) -> list[WiringProblem]:

@@ -8,7 +8,7 @@ the paper's weighted A* (:mod:`geofire.routing.grid_astar`): for three start/goa
 once without fire and once in dynamic mode (fire advancing while the walker moves, replanning
 every step), and reports both f values and a two-panel PNG per pair, like the paper.
 
-Run: ``python -m geofire.routing.paper_figures --out docs/routing`` (writes
+Run: ``python benchmarks/paper_figures.py --out docs/routing`` (writes
 ``fig8.png``, ``fig9.png``, ``fig10.png`` and ``paper_figures.json``).
 """
 
@@ -27,7 +27,7 @@ from geofire.routing.grid_astar import GOOD, OBSTACLE, POOR, dynamic_escape, gri
 
 log = logging.getLogger(__name__)
 
-DATA = Path(__file__).resolve().parents[2] / "tests" / "data" / "cems"
+DATA = Path(__file__).resolve().parents[1] / "tests" / "data" / "cems"
 ROADS = DATA / "EMSR408_AOI05_DEL_PRODUCT_transportationL.json.gz"
 FIRMS = DATA.parent / "firms" / "DERIVED_firms_modis_in_EMSR408_AOI05.csv"  # the fire-spread test data
 
