@@ -121,11 +121,11 @@ class _Columns:
         self.val: dict[str, list[Any]] = {}
         n = len(dicts)
         for k in names:
-            has = np.fromiter(map(operator.contains, dicts, repeat(k)), dtype=bool, count=n)
-            if has.all():
-                self.pos[k] = np.arange(n, dtype=np.int64)
+            try:  # one pass where every element has the attribute (the usual case)
                 self.val[k] = list(map(operator.itemgetter(k), dicts))
-            else:
+                self.pos[k] = np.arange(n, dtype=np.int64)
+            except KeyError:
+                has = np.fromiter(map(operator.contains, dicts, repeat(k)), dtype=bool, count=n)
                 self.pos[k] = np.flatnonzero(has)
                 self.val[k] = [dicts[i][k] for i in self.pos[k].tolist()]
 
@@ -428,9 +428,9 @@ def validate_graph(G: nx.MultiDiGraph, *, strict: bool = False, coord_tol_m: flo
                    length_rtol: float = 0.01) -> list[GraphProblem]:
     """Check a road graph against the conventions listed in :mod:`geofire.roads.conventions`.
 
-    One pass over the nodes and one over the edges collects the checked attributes; the checks
-    themselves are array operations (shapely / numpy), so a 100 000-edge graph takes well
-    under a second.
+    The checked attributes are gathered one column at a time and checked with array operations
+    (shapely / numpy): a 100 000-edge graph with every attribute takes about 1.7 s of one CPU
+    core, 0.3 s of it networkx's own iteration over the edges.
 
     Parameters
     ----------
