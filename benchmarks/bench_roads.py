@@ -28,7 +28,7 @@ def _infer_cases(quick: bool) -> list[dict]:
     import torch
 
     from geofire.roads.infer import TorchPredictor, predict_array
-    from geofire.roads.model import build_model
+    from geofire.roads.networks import build_model
 
     rows = []
     side = 512 if quick else 1024

@@ -8,7 +8,7 @@ v2 = the v1 weights (``geofire.roads.train.train_bundled``, seed 7) fine-tuned w
 * the training columns 0-909 of the SpaceNet Vegas tile (columns >= 910 stay held out),
 * UAV orthos rendered by the demo generator (:mod:`geofire.synth.uav`) for world seeds 1-4
   (validation: seed 5), **never the demo seed 20220824 and never the demo footprint**: the
-  demo's road layout is the same for every seed (``geofire.synth.scene.build_roads``), so the
+  demo's road layout is the same for every seed (``geofire.synth.world.build_roads``), so the
   training windows (640 m x 640 m) are placed elsewhere in the world (disjoint from the demo's
   1 km UAV footprint) and get extra random roads (3 m unpaved tracks, 5-7 m paved roads) through
   the forest, grass and burn scar, because all the world's tracks lie inside the demo footprint.
@@ -87,7 +87,7 @@ def evaluate(model: str, demo_dir: str | Path) -> dict[str, Any]:
     through segment_ortho -> mask_to_graph), Vegas (evaluate_tile, hold-out columns >= 910),
     synthetic validation scenes (evaluate_scenes)."""
     from geofire.roads.evaluate import evaluate_ortho, evaluate_scenes, evaluate_tile
-    from geofire.roads.segment import load_predictor
+    from geofire.roads.checkpoints import load_predictor
     from geofire.roads.train import VEGAS_HOLDOUT_COL0
     from geofire.synth.demo import generate_demo
 

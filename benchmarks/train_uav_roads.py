@@ -2,7 +2,7 @@
 score it on the demo ortho (docs/roads.md, "Bundled UAV model").
 
 A 4-band (R, G, B, NIR) dlinknet18_lite, started from the bundled RGB model (v2; the NIR
-filters initialised by :func:`geofire.roads.model.expand_input_channels`) and trained with
+filters initialised by :func:`geofire.roads.networks.expand_input_channels`) and trained with
 :func:`geofire.roads.train.train` on demo-generator UAV windows only
 (:mod:`geofire.synth.uav_windows`): 512 m x 512 m (1024^2 px at 0.5 m), world seeds 1-10,
 **never the demo seed, never overlapping the demo's 1 km UAV footprint**, each with its own
@@ -49,7 +49,7 @@ def windows(n_train: int = N_TRAIN, seeds: list[int] = TRAIN_SEEDS, layout_seed:
 def train_uav(out_dir: str | Path, *, minutes: float | None, epochs: int = 60, steps_per_epoch: int = 50,
               seed: int = 11, threads: int = 2, lr: float = 5e-4, patience: int = 3, init: str | None = None,
               n_train: int = N_TRAIN, seeds: list[int] = TRAIN_SEEDS, layout_seed: int = 0) -> Any:
-    from geofire.roads.segment import bundled_weights_path
+    from geofire.roads.checkpoints import bundled_weights_path
     from geofire.roads.train import train
     from geofire.synth.uav_windows import UAVWindows
 

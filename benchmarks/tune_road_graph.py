@@ -49,7 +49,7 @@ def probabilities(model: str, tta: bool = False, windows: list[tuple[int, float,
                   ) -> list[tuple[np.ndarray, Any, Any]]:
     """(road probability, grid, truth graph) of every tuning window."""
     from geofire.roads.infer import image_stretch, predict_array
-    from geofire.roads.segment import load_predictor
+    from geofire.roads.checkpoints import load_predictor
     from geofire.synth.uav_windows import render_window, window_truth
 
     pred = load_predictor(model, device="cpu", threads=2, tta=tta)

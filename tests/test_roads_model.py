@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from geofire.errors import ConfigError, InputDataError
-from geofire.roads.model import (
+from geofire.roads.networks import (
     ARCHS,
     DLinkNet,
     LinkNet,

@@ -12,7 +12,7 @@ GT = DATA / "AOI_2_Vegas_img0.geojson"
 
 
 def test_bundled_weights_ship_and_load():
-    from geofire.roads.segment import bundled_weights_path, load_model
+    from geofire.roads.checkpoints import bundled_weights_path, load_model
 
     p = bundled_weights_path()
     assert p.stat().st_size <= 25 * 2**20
@@ -27,7 +27,7 @@ def test_bundled_weights_ship_and_load():
 def test_vegas_scores_bundled_and_classical():
     from geofire.roads.classical import ClassicalExtractor
     from geofire.roads.evaluate import evaluate_tile
-    from geofire.roads.segment import load_predictor
+    from geofire.roads.checkpoints import load_predictor
     from geofire.roads.train import VEGAS_HOLDOUT_COL0
 
     r = evaluate_tile(IMG, GT, load_predictor("bundled", device="cpu"), holdout_col0=VEGAS_HOLDOUT_COL0)

@@ -42,7 +42,7 @@ def test_bundled_model_names(tmp_path):
     an RGB ortho gets a clear error; an unknown name is a missing checkpoint."""
     from geofire.errors import ConfigError, InputDataError
     from geofire.roads.pipeline import segment_ortho
-    from geofire.roads.segment import bundled_weights_path, load_model
+    from geofire.roads.checkpoints import bundled_weights_path, load_model
     from geofire.stages.roads import _files
 
     vegas = str(DATA / "vegas" / "RGB-PanSharpen_AOI_2_Vegas_img0.tif")

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from geofire.errors import ConfigError, InputDataError
-from geofire.roads.segment import load_model, read_checkpoint
+from geofire.roads.checkpoints import load_model, read_checkpoint
 from geofire.roads.train import (
     DeepGlobeFolder,
     SyntheticScenes,

@@ -16,7 +16,7 @@ from shapely.geometry import Point, box
 
 from geofire.aoi import load_aoi
 from geofire.errors import InputDataError
-from geofire.synth import scene as S
+from geofire.synth import world as S
 from geofire.synth.demo import GENERATOR_VERSION, STAMP, _stamp_ok, generate_demo, write_aoi
 
 pytestmark = pytest.mark.slow

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from geofire.synth import s2 as S2
-from geofire.synth import scene as S
+from geofire.synth import world as S
 from geofire.synth.spectra import BANDS
 
 

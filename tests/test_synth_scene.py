@@ -11,7 +11,7 @@ import pytest
 from shapely.geometry import LineString, Point, box
 
 from geofire.aoi import to_crs
-from geofire.synth import scene as S
+from geofire.synth import world as S
 from geofire.synth.noise import fractal_noise, sample_bilinear, smooth_noise
 from geofire.synth.spectra import BANDS, WAVELENGTH_NM, ndvi, smoke_weight, spectrum
 

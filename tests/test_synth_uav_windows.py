@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString, box
 
-from geofire.synth import scene as S
+from geofire.synth import world as S
 from geofire.synth import uav_windows as W
 
 DEMO_BOX = box(S.UAV_U0, S.UAV_V0, S.UAV_U0 + S.UAV_SIZE, S.UAV_V0 + S.UAV_SIZE)

@@ -151,7 +151,7 @@ def segment_ortho(
         tile = max(tile, 1024)
         overlap = max(overlap, 128)
     else:
-        from geofire.roads.segment import load_predictor
+        from geofire.roads.checkpoints import load_predictor
 
         pred = load_predictor(model, device=device, tta=tta, batch_size=batch_size, threads=threads)
         n_in = pred.model.in_channels

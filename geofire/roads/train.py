@@ -8,7 +8,7 @@ Data sources (mixed at random, each sample a ``crop`` x ``crop`` patch):
   per-line width from a ``lanes``/``lane_number`` column: max(2 m, 1.75 m x lanes) each side; 2 m
   is the SpaceNet road-mask buffer), optionally restricted to a pixel ``region`` so that part of
   the image stays held out;
-* synthetic scenes (:mod:`geofire.roads.scenes`).
+* synthetic scenes (:mod:`geofire.roads.synthetic_tiles`).
 
 Recipe of the DeepGlobe reference (``train.py``/``framework.py``): loss BCE + (1 - Dice);
 Adam (lr 2e-4); per epoch, if the monitored score did not improve for ``patience`` epochs,
@@ -179,7 +179,7 @@ class GeoTiffLines:
 
 
 class SyntheticScenes:
-    """``n`` synthetic scenes (:func:`geofire.roads.scenes.make_scene`), seeds ``seed..seed+n-1``,
+    """``n`` synthetic scenes (:func:`geofire.roads.synthetic_tiles.make_scene`), seeds ``seed..seed+n-1``,
     resolutions drawn from ``res_m``; ``bands`` picks from R, G, B, NIR (0-based)."""
 
     def __init__(self, n: int = 64, *, size: int = 320, seed: int = 1000,
@@ -187,7 +187,7 @@ class SyntheticScenes:
         self.n, self.size, self.seed, self.res_m, self.bands = n, size, seed, res_m, list(bands)
 
     def items(self) -> list[_Item]:
-        from geofire.roads.scenes import make_scene
+        from geofire.roads.synthetic_tiles import make_scene
 
         out = []
         rng = np.random.default_rng(self.seed)
@@ -328,7 +328,7 @@ def train(
     import torch
 
     from geofire.roads.infer import image_stretch
-    from geofire.roads.model import build_model, load_state_dict_compat
+    from geofire.roads.networks import build_model, load_state_dict_compat
 
     if not sources:
         raise ConfigError("train needs at least one data source")
@@ -364,7 +364,7 @@ def train(
 
     model = build_model(arch, in_channels).to(device)
     if init_weights:
-        from geofire.roads.segment import read_checkpoint
+        from geofire.roads.checkpoints import read_checkpoint
 
         load_state_dict_compat(model, read_checkpoint(init_weights)["state_dict"])
     opt = torch.optim.Adam(model.parameters(), lr=lr)

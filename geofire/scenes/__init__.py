@@ -14,7 +14,7 @@ from typing import Any
 
 from geofire.scenes.config import StacApiConfig, WatchConfig
 from geofire.scenes.local import scan_inbox, verify_scene
-from geofire.scenes.model import PendingScene, Scene
+from geofire.scenes.records import PendingScene, Scene
 from geofire.scenes.stac import scan_static_catalog, search_stac_api
 
 __all__ = ["Scene", "PendingScene", "WatchConfig", "StacApiConfig", "Discovery", "discover",

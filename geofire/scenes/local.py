@@ -1,6 +1,6 @@
 """Scenes in local inbox folders: ``.SAFE`` folders, ``.zip`` products, per-band COG folders.
 
-Partial arrivals are reported as :class:`~geofire.scenes.model.PendingScene` (never as scenes):
+Partial arrivals are reported as :class:`~geofire.scenes.records.PendingScene` (never as scenes):
 
 * names that downloaders use while writing (``.part``, ``.tmp``, ``.crdownload``...), dot-files
   (``write_safe`` and ``rsync`` stage into hidden folders) -- also *inside* a scene folder;
@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from geofire.errors import InputDataError
-from geofire.scenes.model import PendingScene, Scene, is_partial_name, stat_stamp
+from geofire.scenes.records import PendingScene, Scene, is_partial_name, stat_stamp
 
 __all__ = ["scan_inbox", "verify_scene", "read_safe_scene", "read_zip_scene", "read_cog_folder"]
 

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from geofire.errors import ConfigError, InputDataError
-from geofire.scenes.model import PendingScene, Scene, is_partial_name, stat_stamp
+from geofire.scenes.records import PendingScene, Scene, is_partial_name, stat_stamp
 
 __all__ = ["scan_static_catalog", "search_stac_api", "item_to_scene"]
 

@@ -178,72 +178,94 @@ def _parse_time(s: str | None, fallback: datetime, what: str = "time") -> dateti
     return t
 
 
+#: One ignition source: start times (minutes, inf = not burning) and what it was, in words.
+_Source = tuple[np.ndarray, str]
+
+
 def _ignition(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid, firms: Any) -> tuple[np.ndarray, list[str]]:
-    ref = ctx.reference_time
+    """Start times of every ignition source combined (earliest wins), and what was used."""
     ig = cfg.ignition
-    parts: list[np.ndarray] = []
-    used: list[str] = []
+    sources: list[_Source] = []
     if ig.use_satellite:
-        summ = _summary(ctx)
-        t_obs = _minutes(_parse_time(summ.get("observed_at"), ref, "fire_summary observed_at"), ref)
-        for name in (P.ACTIVE_FIRE, P.BURNED_AREA):
-            if name in ctx.inputs and Path(ctx.inputs[name]).suffix.lower() in (".tif", ".tiff"):
-                m = _read_mask(ctx.inputs[name], grid)
-                if m.any():
-                    parts.append(start_from_mask(m, t_obs))
-                    used.append(f"satellite {name} ({int(m.sum())} cells)")
-        if not used and P.FIRE_VECTORS in ctx.inputs:
-            # no product rasters: the polygons of the fire GeoPackage
-            gpkg = Path(ctx.inputs[P.FIRE_VECTORS])
-            layers = set(list_layers(gpkg)) if gpkg.exists() else set()
-            for name in (P.ACTIVE_FIRE, P.BURNED_AREA):
-                if name in layers:
-                    df = read_vectors(gpkg, f"satellite {name} polygons", layer=name, require_crs=False)
-                    if len(df) and df.crs is not None:
-                        df = df.to_crs(grid.crs)
-                        parts.append(start_from_geometries(grid, df.geometry, [t_obs] * len(df)))
-                        used.append(f"satellite {name} polygons ({len(df)})")
-        src = summ.get("fire_source")
-        if not used and src and src.get("x") is not None:
-            parts.append(start_from_points(grid, [src["x"]], [src["y"]], [t_obs], radius_m=ig.radius_m))
-            used.append("satellite fire source")
+        sources += _satellite_ignition(ctx, cfg, grid)
     if ig.points:
-        xs, ys, ts = [], [], []
-        for p in ig.points:
-            if p.lon is not None:
-                pt = to_crs(shapely.Point(p.lon, p.lat), "EPSG:4326", grid.crs)
-                xs.append(pt.x)
-                ys.append(pt.y)
-            else:
-                xs.append(p.x)
-                ys.append(p.y)
-            ts.append(_minutes(p.time or ref, ref))
-        parts.append(start_from_points(grid, xs, ys, ts, radius_m=ig.radius_m))
-        used.append(f"{len(ig.points)} point(s)")
+        sources.append(_point_ignition(ctx, cfg, grid))
     if ig.polygons is not None:
-        df = read_vectors(ig.polygons, "ignition polygons").to_crs(grid.crs)
-        if ig.polygons_time_field:
-            if ig.polygons_time_field not in df.columns:
-                raise InputDataError(f"{ig.polygons}: no attribute {ig.polygons_time_field!r} "
-                                     f"(has {list(df.columns)})")
-            what = f"{ig.polygons}: attribute {ig.polygons_time_field!r}"
-            ts = [_minutes(_parse_time(str(v), ref, what), ref) for v in df[ig.polygons_time_field]]
-        else:
-            ts = [_minutes(ig.polygons_time or ref, ref)] * len(df)
-        parts.append(start_from_geometries(grid, df.geometry, ts))
-        used.append(f"{len(df)} polygon(s) from {Path(ig.polygons).name}")
+        sources.append(_polygon_ignition(ctx, cfg, grid))
     if firms is not None and len(firms) and ig.firms is not None:
-        t = ((firms["time"] - ref).dt.total_seconds() / 60.0).to_numpy()
-        parts.append(start_from_points(grid, firms.geometry.x, firms.geometry.y, t, radius_m=ig.firms.footprint_m))
-        used.append(f"{len(firms)} FIRMS hotspot(s)")
-    if not parts:
+        t = ((firms["time"] - ctx.reference_time).dt.total_seconds() / 60.0).to_numpy()
+        sources.append((start_from_points(grid, firms.geometry.x, firms.geometry.y, t, radius_m=ig.firms.footprint_m),
+                        f"{len(firms)} FIRMS hotspot(s)"))
+    if not sources:
         raise InputDataError("fire_spread: no ignition. Give fire_spread.ignition.points / polygons / firms, or run "
                              "the satellite step (ignition.use_satellite) on a scene with detected fire.")
-    t0 = combine_start(*parts)
+    used = [what for _, what in sources]
+    t0 = combine_start(*(t for t, _ in sources))
     if not np.isfinite(t0).any():
         raise InputDataError(f"fire_spread: the ignition sources ({', '.join(used)}) fall outside the grid "
-                             f"{tuple(round(b) for b in grid.bounds)} ({grid.crs.to_string()}); check coordinates and CRS")
+                             f"{tuple(round(b) for b in grid.bounds)} ({grid.crs.to_string()}); "
+                             "check coordinates and CRS")
     return t0, used
+
+
+def _satellite_ignition(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> list[_Source]:
+    """The satellite stage's fire at its observation time: the product rasters, else the
+    polygons of the fire GeoPackage, else the fire source point."""
+    ref = ctx.reference_time
+    summ = _summary(ctx)
+    t_obs = _minutes(_parse_time(summ.get("observed_at"), ref, "fire_summary observed_at"), ref)
+    out: list[_Source] = []
+    for name in (P.ACTIVE_FIRE, P.BURNED_AREA):
+        if name in ctx.inputs and Path(ctx.inputs[name]).suffix.lower() in (".tif", ".tiff"):
+            m = _read_mask(ctx.inputs[name], grid)
+            if m.any():
+                out.append((start_from_mask(m, t_obs), f"satellite {name} ({int(m.sum())} cells)"))
+    if not out and P.FIRE_VECTORS in ctx.inputs:
+        gpkg = Path(ctx.inputs[P.FIRE_VECTORS])
+        layers = set(list_layers(gpkg)) if gpkg.exists() else set()
+        for name in (P.ACTIVE_FIRE, P.BURNED_AREA):
+            if name in layers:
+                df = read_vectors(gpkg, f"satellite {name} polygons", layer=name, require_crs=False)
+                if len(df) and df.crs is not None:
+                    df = df.to_crs(grid.crs)
+                    out.append((start_from_geometries(grid, df.geometry, [t_obs] * len(df)),
+                                f"satellite {name} polygons ({len(df)})"))
+    src = summ.get("fire_source")
+    if not out and src and src.get("x") is not None:
+        out.append((start_from_points(grid, [src["x"]], [src["y"]], [t_obs], radius_m=cfg.ignition.radius_m),
+                    "satellite fire source"))
+    return out
+
+
+def _point_ignition(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> _Source:
+    ref = ctx.reference_time
+    xs, ys, ts = [], [], []
+    for p in cfg.ignition.points:
+        if p.lon is not None:
+            pt = to_crs(shapely.Point(p.lon, p.lat), "EPSG:4326", grid.crs)
+            xs.append(pt.x)
+            ys.append(pt.y)
+        else:
+            xs.append(p.x)
+            ys.append(p.y)
+        ts.append(_minutes(p.time or ref, ref))
+    return (start_from_points(grid, xs, ys, ts, radius_m=cfg.ignition.radius_m),
+            f"{len(cfg.ignition.points)} point(s)")
+
+
+def _polygon_ignition(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> _Source:
+    ig, ref = cfg.ignition, ctx.reference_time
+    assert ig.polygons is not None
+    df = read_vectors(ig.polygons, "ignition polygons", crs=grid.crs)
+    if ig.polygons_time_field:
+        if ig.polygons_time_field not in df.columns:
+            raise InputDataError(f"{ig.polygons}: no attribute {ig.polygons_time_field!r} "
+                                 f"(has {list(df.columns)})")
+        what = f"{ig.polygons}: attribute {ig.polygons_time_field!r}"
+        ts = [_minutes(_parse_time(str(v), ref, what), ref) for v in df[ig.polygons_time_field]]
+    else:
+        ts = [_minutes(ig.polygons_time or ref, ref)] * len(df)
+    return start_from_geometries(grid, df.geometry, ts), f"{len(df)} polygon(s) from {Path(ig.polygons).name}"
 
 
 def _fuel(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> tuple[np.ndarray, str]:
@@ -346,61 +368,23 @@ def _isochrone_times(cfg: FireSpreadConfig, t0: np.ndarray) -> list[float]:
 
 def _forecast(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> dict[str, Path]:
     ref = ctx.reference_time
-    horizon = cfg.horizon_h * 60.0
-    firms, firms_all = _firms(cfg, grid, ref)
-    calib_cfg = cfg.calibration
-    firms_ign = firms
-    if calib_cfg is not None and calib_cfg.from_firms and firms is not None and len(firms):
-        t_first = firms["time"].min()
-        firms_ign = firms[firms["time"] < t_first + timedelta(hours=calib_cfg.ignition_window_h)]
+    firms, _ = _firms(cfg, grid, ref)
     ctx.progress("fire_spread: ignition, fuel, wind")
-    t0, ign_used = _ignition(ctx, cfg, grid, firms_ign)
+    t0, ign_used = _ignition(ctx, cfg, grid, _ignition_hotspots(cfg, firms))
     fuel, fuel_src = _fuel(ctx, cfg, grid)
     wind, wind_note = _wind(ctx, cfg)
     summary: dict[str, Any] = {"model": cfg.model, "reference_time": ref.strftime("%Y-%m-%dT%H:%M:%SZ"),
                                "horizon_h": cfg.horizon_h, "ignition": ign_used, "fuel": fuel_src, "wind": wind_note,
                                "grid": {"shape": list(grid.shape), "cell_size_m": grid.cell_size,
                                         "crs": grid.crs.to_string()}}
-    outputs: dict[str, Path] = {}
     tags = {"UNITS": "minutes since reference_time", "REFERENCE_TIME": summary["reference_time"],
             "MODEL": cfg.model, "SYNTHETIC": str(bool(ctx.synthetic))}
-
+    outputs: dict[str, Path] = {}
     if cfg.model == "ca":
         arrival = _run_ca(cfg, grid, fuel, t0, wind)
         summary["ca"] = cfg.ca.model_dump()
     else:
-        tan_s = up = None
-        if cfg.dem is not None:
-            dem = read_to_grid(cfg.dem, grid, bands=[1])[0]
-            tan_s, up = slope_from_dem(dem, grid.cell_size)
-            summary["dem"] = Path(cfg.dem).name
-        inp = SpreadInputs(fuel, grid.cell_size, _moisture(cfg), tan_s, up, adjustment=cfg.adjustment)
-        if calib_cfg is not None:
-            ctx.progress("fire_spread: calibrating the adjustment factor")
-            inp, t0, calib = _calibrate(ctx, cfg, grid, inp, wind, t0, firms)
-            summary["calibration"] = calib
-        ctx.progress("fire_spread: arrival times")
-        slow = build_slowness(inp, wind)
-        arr = spread_arrival(inp, wind, t0, max_time_min=horizon, stencil_radius=cfg.stencil_radius, slowness=slow)
-        arrival = np.where(np.isfinite(arr), arr, np.nan).astype("float32")
-        if cfg.ensemble.members > 0:
-            e = cfg.ensemble
-            spec = EnsembleSpec(e.members, e.seed, e.wind_speed_sigma, e.wind_direction_sd_deg, e.adjustment_sigma,
-                                e.bin_min, e.max_bins)
-            res = run_ensemble(inp, wind, t0, max_time_min=horizon, spec=spec, stencil_radius=cfg.stencil_radius,
-                               progress=lambda i, n: ctx.progress(f"fire_spread: ensemble member {i}/{n}"))
-            for q, name in ((0.1, P.FIRE_ARRIVAL_P10), (0.5, P.FIRE_ARRIVAL_P50), (0.9, P.FIRE_ARRIVAL_P90)):
-                outputs[name] = write_raster(ctx.path(f"rasters/{name}.tif"), res.quantile(q), grid,
-                                             descriptions=[name], tags={**tags, "QUANTILE": q, "MEMBERS": e.members})
-            for h in e.probability_hours:
-                if h * 60.0 > horizon + 1e-9:
-                    log.warning("ensemble.probability_hours: %g h is beyond horizon_h=%g; skipped", h, cfg.horizon_h)
-                    continue
-                name = P.burn_probability(h)
-                outputs[name] = write_raster(ctx.path(f"rasters/{name}.tif"), res.burn_probability(h * 60.0), grid,
-                                             descriptions=[name], tags={**tags, "UNITS": "probability",
-                                                                        "HOURS": h, "MEMBERS": e.members})
-            summary["ensemble"] = {"members": e.members, "seed": e.seed, "parameters": res.parameters}
+        arrival, t0 = _run_rothermel(ctx, cfg, grid, fuel, t0, wind, firms, summary, tags, outputs)
     outputs[P.FIRE_ARRIVAL] = write_raster(ctx.path("rasters/fire_arrival.tif"), arrival, grid,
                                            descriptions=["fire_arrival"], tags=tags)
     times = _isochrone_times(cfg, t0)
@@ -408,14 +392,67 @@ def _forecast(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> dict[str, Path
     outputs[P.FIRE_SPREAD_VECTORS] = write_isochrones(ctx.path("work/fire_spread.gpkg"), iso)
     if cfg.quicklooks:
         ctx.progress("fire_spread: quicklooks")
-        frames, _gif = quicklook_frames(arrival, grid, times, ctx.path("quicklooks"), ref,
-                                        synthetic=ctx.synthetic)
-    burnt = np.isfinite(arrival)
-    summary["burned_area_ha"] = float(burnt.sum() * grid.res[0] * grid.res[1] / 1e4)
+        quicklook_frames(arrival, grid, times, ctx.path("quicklooks"), ref, synthetic=ctx.synthetic)
+    summary["burned_area_ha"] = float(np.isfinite(arrival).sum() * grid.res[0] * grid.res[1] / 1e4)
     summary["isochrones"] = len(iso)
-
     outputs[P.FIRE_SPREAD_SUMMARY] = write_json(ctx.path("work/fire_spread.json"), summary)
     return outputs
+
+
+def _ignition_hotspots(cfg: FireSpreadConfig, firms: Any) -> Any:
+    """The hotspots that ignite: with FIRMS calibration only those of the first window (the
+    later ones are the perimeter the spread is calibrated against)."""
+    cc = cfg.calibration
+    if cc is None or not cc.from_firms or firms is None or not len(firms):
+        return firms
+    t_first = firms["time"].min()
+    return firms[firms["time"] < t_first + timedelta(hours=cc.ignition_window_h)]
+
+
+def _run_rothermel(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid, fuel: np.ndarray, t0: np.ndarray, wind: Any,
+                   firms: Any, summary: dict[str, Any], tags: dict[str, Any],
+                   outputs: dict[str, Path]) -> tuple[np.ndarray, np.ndarray]:
+    """The physical model (calibrated and with an ensemble when configured): the arrival
+    raster and the start times it ran from (a calibration may restart them)."""
+    tan_s = up = None
+    if cfg.dem is not None:
+        dem = read_to_grid(cfg.dem, grid, bands=[1])[0]
+        tan_s, up = slope_from_dem(dem, grid.cell_size)
+        summary["dem"] = Path(cfg.dem).name
+    inp = SpreadInputs(fuel, grid.cell_size, _moisture(cfg), tan_s, up, adjustment=cfg.adjustment)
+    if cfg.calibration is not None:
+        ctx.progress("fire_spread: calibrating the adjustment factor")
+        inp, t0, summary["calibration"] = _calibrate(ctx, cfg, grid, inp, wind, t0, firms)
+    ctx.progress("fire_spread: arrival times")
+    horizon = cfg.horizon_h * 60.0
+    arr = spread_arrival(inp, wind, t0, max_time_min=horizon, stencil_radius=cfg.stencil_radius,
+                         slowness=build_slowness(inp, wind))
+    if cfg.ensemble.members > 0:
+        summary["ensemble"] = _ensemble(ctx, cfg, grid, inp, wind, t0, tags, outputs)
+    return np.where(np.isfinite(arr), arr, np.nan).astype("float32"), t0
+
+
+def _ensemble(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid, inp: SpreadInputs, wind: Any, t0: np.ndarray,
+              tags: dict[str, Any], outputs: dict[str, Path]) -> dict[str, Any]:
+    """Run the ensemble; write its arrival quantiles and burn probabilities into ``outputs``."""
+    e = cfg.ensemble
+    horizon = cfg.horizon_h * 60.0
+    spec = EnsembleSpec(e.members, e.seed, e.wind_speed_sigma, e.wind_direction_sd_deg, e.adjustment_sigma,
+                        e.bin_min, e.max_bins)
+    res = run_ensemble(inp, wind, t0, max_time_min=horizon, spec=spec, stencil_radius=cfg.stencil_radius,
+                       progress=lambda i, n: ctx.progress(f"fire_spread: ensemble member {i}/{n}"))
+    for q, name in ((0.1, P.FIRE_ARRIVAL_P10), (0.5, P.FIRE_ARRIVAL_P50), (0.9, P.FIRE_ARRIVAL_P90)):
+        outputs[name] = write_raster(ctx.path(f"rasters/{name}.tif"), res.quantile(q), grid,
+                                     descriptions=[name], tags={**tags, "QUANTILE": q, "MEMBERS": e.members})
+    for h in e.probability_hours:
+        if h * 60.0 > horizon + 1e-9:
+            log.warning("ensemble.probability_hours: %g h is beyond horizon_h=%g; skipped", h, cfg.horizon_h)
+            continue
+        name = P.burn_probability(h)
+        outputs[name] = write_raster(ctx.path(f"rasters/{name}.tif"), res.burn_probability(h * 60.0), grid,
+                                     descriptions=[name], tags={**tags, "UNITS": "probability",
+                                                                "HOURS": h, "MEMBERS": e.members})
+    return {"members": e.members, "seed": e.seed, "parameters": res.parameters}
 
 
 def _calibrate(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid, inp: Any, wind: Any, t0: np.ndarray, firms: Any):

@@ -113,7 +113,7 @@ class Config(Section):
     @field_validator("model")
     @classmethod
     def _model(cls, v: str, info: ValidationInfo) -> str:
-        from geofire.roads.segment import is_bundled
+        from geofire.roads.checkpoints import is_bundled
 
         if v == "classical" or is_bundled(v):
             return v
@@ -144,7 +144,7 @@ def _files(cfg: Config) -> list[Path]:
     if cfg.vectors is not None:
         files.append(cfg.vectors.path)
     from geofire.errors import InputDataError
-    from geofire.roads.segment import bundled_weights_path, is_bundled
+    from geofire.roads.checkpoints import bundled_weights_path, is_bundled
 
     if cfg.ortho is not None and is_bundled(cfg.model):
         try:

@@ -73,7 +73,7 @@ def _lonlat(xs: Any, ys: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _coords_ll(local: Any) -> list[list[float]]:
-    from geofire.synth import scene as S
+    from geofire.synth import world as S
 
     arr = np.asarray(local, dtype="float64").reshape(-1, 2)
     lon, lat = _lonlat(*S.to_map(arr[:, 0], arr[:, 1]))
@@ -89,7 +89,7 @@ def _write_geojson(path: Path, name: str, features: list[dict[str, Any]]) -> Pat
 
 def aoi_feature_collection() -> dict[str, Any]:
     """The demo AOI (lon/lat rectangle at the paper's site) as a GeoJSON dict."""
-    from geofire.synth import scene as S
+    from geofire.synth import world as S
 
     w, s, e, n = S.AOI_LONLAT
     ring = [[w, s], [e, s], [e, n], [w, n], [w, s]]
@@ -124,7 +124,7 @@ def _files_under(p: Path) -> list[Path]:
 
 
 def _pt(local: tuple[float, float]) -> dict[str, float]:
-    from geofire.synth import scene as S
+    from geofire.synth import world as S
 
     x, y = S.to_map(*local)
     lon, lat = _lonlat(x, y)
@@ -213,7 +213,7 @@ def _generate_into(root: Path, seed: int) -> dict[str, Any]:
     import geofire
     from geofire.grid import write_raster
     from geofire.synth import s2 as S2
-    from geofire.synth import scene as S
+    from geofire.synth import world as S
     from geofire.synth import uav as U
     from geofire.synth.safe import write_safe
 

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from geofire.grid import atomic_output
-from geofire.synth import scene as S
+from geofire.synth import world as S
 
 
 def write_quicklook(path: Path, s2: Any, world: S.World, *, aoi_utm: Any, seed: int) -> Path:

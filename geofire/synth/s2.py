@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from geofire.synth import scene as S
+from geofire.synth import world as S
 from geofire.synth.spectra import BANDS, RESOLUTION_M, smoke_weight, spectrum
 
 SATURATION_I = 0.5

@@ -23,7 +23,7 @@ import numpy as np
 from shapely.geometry import LineString, Polygon, box
 from shapely.geometry.base import BaseGeometry
 
-from geofire.synth import scene as S
+from geofire.synth import world as S
 from geofire.synth.noise import smooth_noise
 
 RES = 0.5

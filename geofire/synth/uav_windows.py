@@ -1,7 +1,7 @@
 """Training windows for road segmentation: UAV orthos of the demo generator over footprints
 *outside* the demo's 1 km UAV footprint, with extra random roads.
 
-The world's road layout does not depend on the seed (:func:`geofire.synth.scene.build_roads`)
+The world's road layout does not depend on the seed (:func:`geofire.synth.world.build_roads`)
 and all its unpaved tracks lie inside the demo footprint, so a model trained on the demo
 footprint would be trained on the demo's own roads. Windows here never overlap that footprint
 and get their own roads: curvy 3 m unpaved tracks (grass strips, overhanging crowns), 5-7 m
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from shapely.geometry import box
 
-from geofire.synth import scene as S
+from geofire.synth import world as S
 
 log = logging.getLogger(__name__)
 

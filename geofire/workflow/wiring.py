@@ -89,7 +89,8 @@ def _may_write_by_default(step: Step, product: str) -> bool:
     if not callable(step.produces):
         return product in step.produces
     try:
-        defaults = stage_of(step.section or "").config.model_construct()  # defaults, unvalidated
+        model: Any = stage_of(step.section or "").config
+        defaults = model.model_construct()  # its defaults, unvalidated
         return product in step.produces(defaults)
     except (KeyError, AttributeError):  # no stage, or the declaration needs a required field
         return False

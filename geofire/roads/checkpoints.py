@@ -85,9 +85,9 @@ def load_model(spec: str | os.PathLike[str] = "bundled", *, in_channels: int | N
 
     ``in_channels``: use a different number of input bands than the checkpoint was trained
     with (e.g. 4 for RGB+NIR from an RGB checkpoint: the first conv is expanded with
-    :func:`geofire.roads.model.expand_input_channels`).
+    :func:`geofire.roads.networks.expand_input_channels`).
     """
-    from geofire.roads.model import DLinkNet, LinkNet, load_state_dict_compat
+    from geofire.roads.networks import DLinkNet, LinkNet, load_state_dict_compat
 
     path = bundled_weights_path(str(spec)) if is_bundled(spec) else Path(spec)
     ck = read_checkpoint(path)
