@@ -14,7 +14,8 @@ __all__ = ["COMMANDS"]
 
 def _add(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="roads_command", required=True, metavar="SUBCOMMAND")
-    t = sub.add_parser("train", help="train D-LinkNet / LinkNet on DeepGlobe folders, GeoTIFF + lines, synthetic scenes")
+    t = sub.add_parser("train",
+                       help="train D-LinkNet / LinkNet on DeepGlobe folders, GeoTIFF + lines, synthetic scenes")
     from geofire.roads.train import add_train_arguments
 
     add_train_arguments(t)

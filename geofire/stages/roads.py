@@ -39,7 +39,8 @@ class VectorRoads(Section):
         default_factory=dict, description="Speed (m/s) per road class where no maxspeed is tagged, overriding "
         "geofire.roads.vector.DEFAULT_SPEEDS_MPS (OSRM car profile)")
     layer: str | None = Field(None, description="Layer to read (default: OSM 'lines', else the first layer)")
-    highway_field: str | None = Field(None, description="Column with the road class in generic files (default 'highway')")
+    highway_field: str | None = Field(
+        None, description="Column with the road class in generic files (default 'highway')")
     clip_to_aoi: bool = Field(True, description="Keep only roads inside the AOI (+ margin_m)")
 
 
@@ -89,7 +90,8 @@ class Config(Section):
         "(default: from the band descriptions, else bands 1-3 = RGB and band 4 = NIR unless it is alpha)")
     model: str = Field(
         "bundled", description="'bundled' (the CPU-lite RGB D-LinkNet shipped with geofire), 'bundled-uav' (the "
-        "CPU-lite D-LinkNet for R, G, B, NIR UAV orthos at ~0.5 m, trained on synthetic UAV orthos only), 'classical' (no "
+        "CPU-lite D-LinkNet for R, G, B, NIR UAV orthos at ~0.5 m, trained on synthetic UAV orthos only), "
+        "'classical' (no "
         "weights: low NDVI + brightness + elongation), or a checkpoint path (geofire .pt or the official "
         "DeepGlobe log01_dink34.th), relative to this file")
     stretch: Literal["auto", "none"] = Field(

@@ -71,7 +71,8 @@ class Config(Section):
     id_field: str = Field("id", description="Attribute holding the point id in starts_file/shelters_file")
     name_field: str = Field("name", description="Attribute holding the point name in the point files")
     alternatives: int = Field(3, ge=1, le=10, description="Routes per evacuee (1 = only the fastest)")
-    max_overlap: float = Field(0.7, ge=0, le=1, description="Max shared length fraction of an alternative with a better route")
+    max_overlap: float = Field(
+        0.7, ge=0, le=1, description="Max shared length fraction of an alternative with a better route")
     penalty: float = Field(1.5, gt=1, description="Cost factor on used edges when searching alternatives")
     road_vectors: InputPath | None = Field(
         None, description="Road vector file (OSM .pbf, GeoJSON, GPKG) to build the graph from when the "

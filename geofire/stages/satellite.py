@@ -67,7 +67,8 @@ class BurnedAreaConfig(Section):
         "auto", description="auto: dNBR with a pre-fire scene, else NBR2 (B11/B12), else NBR")
     threshold: float | None = Field(None, description="Override the literature threshold (dNBR >= 0.10, "
                                                        "NBR2 < 0, NBR < 0.10); leave unset")
-    min_mapping_unit_m2: float = Field(10000.0, ge=0, description="Patches and holes smaller than this are removed/filled")
+    min_mapping_unit_m2: float = Field(
+        10000.0, ge=0, description="Patches and holes smaller than this are removed/filled")
 
 
 class SmokeConfig(Section):

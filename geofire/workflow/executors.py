@@ -16,6 +16,7 @@ anything is submitted. One failing AOI is reported in its summary and never stop
 
 from __future__ import annotations
 
+import importlib.util
 import logging
 import os
 import socket
@@ -237,10 +238,18 @@ def run_many(workflow_paths: Sequence[str | os.PathLike[str]], *, executor: str 
             log.info("%s", results[i])
         return [r for r in results if r is not None]
 
-    try:
-        import distributed
-    except ImportError as exc:  # pragma: no cover - a declared dependency
-        raise ConfigError("the dask executor needs dask[distributed]: pip install 'dask[distributed]'") from exc
+    if importlib.util.find_spec("distributed") is None:  # pragma: no cover - a declared dependency
+        raise ConfigError("the dask executor needs dask[distributed]: pip install 'dask[distributed]'")
+    _run_on_dask(todo, specs, results, client=client, scheduler=scheduler, n_workers=n_workers, settings=settings)
+    return [r for r in results if r is not None]
+
+
+def _run_on_dask(todo: list[tuple[int, dict[str, Any]]], specs: list[dict[str, Any] | None],
+                 results: list[RunSummary | None], *, client: Any, scheduler: str | None, n_workers: int,
+                 settings: WorkerSettings | None) -> None:
+    """One Dask task per workflow; fills ``results`` in place (a dead worker fails its AOI only)."""
+    import distributed
+
     own_cluster = None
     own_client = None
     dlog = logging.getLogger("distributed")
@@ -249,15 +258,7 @@ def run_many(workflow_paths: Sequence[str | os.PathLike[str]], *, executor: str 
         dlog.setLevel(logging.WARNING)
     try:
         if client is None:
-            if scheduler is None:
-                own_cluster = local_cluster(n_workers, settings)
-                own_client = distributed.Client(own_cluster)
-            else:
-                try:
-                    own_client = distributed.Client(scheduler, timeout="30s")
-                except (OSError, TimeoutError) as exc:
-                    raise ConfigError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); start one "
-                                      "(`dask scheduler`) or leave --scheduler out for a local cluster") from exc
+            own_cluster, own_client = _dask_client(scheduler, n_workers, settings)
             client = own_client
         futures = {}
         for i, spec in todo:
@@ -279,4 +280,17 @@ def run_many(workflow_paths: Sequence[str | os.PathLike[str]], *, executor: str 
         if own_cluster is not None:
             own_cluster.close()
         dlog.setLevel(dlog_level)
-    return [r for r in results if r is not None]
+
+
+def _dask_client(scheduler: str | None, n_workers: int, settings: WorkerSettings | None) -> tuple[Any, Any]:
+    """(own cluster or None, client): a fresh local cluster, or the scheduler at ``scheduler``."""
+    import distributed
+
+    if scheduler is None:
+        cluster = local_cluster(n_workers, settings)
+        return cluster, distributed.Client(cluster)
+    try:
+        return None, distributed.Client(scheduler, timeout="30s")
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"cannot reach the Dask scheduler at {scheduler} ({exc}); start one "
+                          "(`dask scheduler`) or leave --scheduler out for a local cluster") from exc

@@ -76,7 +76,8 @@ _HINTS = {
 }
 
 
-def check_workflow(path: str | os.PathLike[str], *, check_files: bool = True) -> tuple[Workflow | None, list[WorkflowProblem]]:
+def check_workflow(path: str | os.PathLike[str], *,
+                   check_files: bool = True) -> tuple[Workflow | None, list[WorkflowProblem]]:
     """Validate a workflow file: the schema, then the wiring of its steps.
 
     Parameters
