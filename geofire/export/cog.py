@@ -120,7 +120,8 @@ def ensure_cog(path: str | os.PathLike[str], *, resampling: str | None = None) -
     if rep.valid:
         return False
     is_float = rep.dtype.startswith("float")
-    opts: dict[str, Any] = {"driver": "COG", "compress": "DEFLATE", "predictor": "FLOATING_POINT" if is_float else "YES",
+    opts: dict[str, Any] = {"driver": "COG", "compress": "DEFLATE",
+                            "predictor": "FLOATING_POINT" if is_float else "YES",
                             "overview_resampling": resampling or ("average" if is_float else "nearest"),
                             "blocksize": 256}
     try:

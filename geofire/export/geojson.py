@@ -316,14 +316,16 @@ class _Checker:
         if bad.any():
             i = int(np.argmax(bad))
             self.add(f"{where}[{i}]" if len(a) > 1 else where,
-                     f"({a[i, 0]}, {a[i, 1]}) is not longitude, latitude in degrees (CRS84; is it still in a projected CRS?)")
+                     f"({a[i, 0]}, {a[i, 1]}) is not longitude, latitude in degrees "
+                     "(CRS84; is it still in a projected CRS?)")
             ok = False
         # more than max_decimals decimals: the value differs from itself rounded (tolerance far
         # below 10^-max_decimals, far above the rounding error of doubles of this size)
         off = np.abs(a - np.round(a, self.max_decimals)) > 1e-11 * np.maximum(1.0, np.abs(a))
         if off.any():
             i, j = np.argwhere(off)[0]
-            self.add(f"{where}[{i}]" if len(a) > 1 else where, f"{a[i, j]!r} has more than {self.max_decimals} decimals")
+            self.add(f"{where}[{i}]" if len(a) > 1 else where,
+                     f"{a[i, j]!r} has more than {self.max_decimals} decimals")
             ok = False
         return ok
 

@@ -74,7 +74,8 @@ def collect_vectors(run_dir: str | Path, inputs: Mapping[str, Path] | None = Non
             try:
                 listed[path] = {str(n) for n, _ in pyogrio.list_layers(path)}
             except Exception as exc:  # a corrupt file is the producing stage's bug; say which
-                raise InputDataError(f"{path}: cannot read as GeoPackage ({exc}); rerun the step that wrote it") from exc
+                raise InputDataError(
+                    f"{path}: cannot read as GeoPackage ({exc}); rerun the step that wrote it") from exc
         if layer not in listed[path]:
             continue
         import geopandas as gpd
@@ -157,7 +158,8 @@ def prepare_layers(layers: Mapping[str, Any], *, reference_time: datetime | None
         if name == "active_fire" and "observed_at" not in gdf.columns:
             when = observed_at or reference_time
             if when is not None:
-                gdf["observed_at"] = pd.Series([pd.Timestamp(when)] * len(gdf), index=gdf.index, dtype="datetime64[ms, UTC]")
+                gdf["observed_at"] = pd.Series([pd.Timestamp(when)] * len(gdf), index=gdf.index,
+                                               dtype="datetime64[ms, UTC]")
         if name == "fire_isochrones" and "minutes" not in gdf.columns:
             if "valid_at" in gdf.columns and reference_time is not None:
                 gdf["minutes"] = (gdf["valid_at"] - pd.Timestamp(reference_time)).dt.total_seconds() / 60.0
@@ -230,8 +232,8 @@ def write_styled_gpkg(path: str | Path, layers: Mapping[str, Any], styles: Mappi
         for i, (name, gdf) in enumerate(layers.items()):
             if len(gdf) == 0 and gdf.geometry.geom_type.dropna().empty:
                 geometry_type = {"routes": "LineString", "road_edges": "LineString", "plume": "LineString",
-                                 "shelters": "Point", "trigger_points": "Point", "road_nodes": "Point", "evacuees": "Point",
-                                 "fire_source": "Point"}.get(name, "MultiPolygon")
+                                 "shelters": "Point", "trigger_points": "Point", "road_nodes": "Point",
+                                 "evacuees": "Point", "fire_source": "Point"}.get(name, "MultiPolygon")
             else:
                 geometry_type = None
             kw: dict[str, Any] = {"layer": name, "driver": "GPKG", "engine": "pyogrio"}

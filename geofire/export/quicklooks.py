@@ -161,7 +161,8 @@ def _draw_roads(ax: Any, edges: Any, *, poor_casing: str = C["road_casing"], lw:
 
 
 def _road_handles(edges: Any = None) -> list[Any]:
-    h = [F.line_handle("good road", C["road_good"]), F.line_handle("poor road", C["road_poor"], casing=C["road_casing"])]
+    h = [F.line_handle("good road", C["road_good"]),
+         F.line_handle("poor road", C["road_poor"], casing=C["road_casing"])]
     if edges is not None and "condition" in edges:
         cond = edges["condition"].astype(str).str.lower()
         if (~(cond.str.contains("good") | cond.str.contains("poor") | cond.str.contains("bad"))).any():
@@ -182,7 +183,8 @@ def _starts(routes: Any) -> list[tuple[float, float]]:
     return pts
 
 
-def _draw_routes(ax: Any, routes: Any, shelters: Any, *, color: str = C["route"], ls: str = "-", zorder: int = 8) -> None:
+def _draw_routes(ax: Any, routes: Any, shelters: Any, *, color: str = C["route"], ls: str = "-",
+                 zorder: int = 8) -> None:
     if routes is not None and len(routes):
         _lines(ax, routes.geometry, color="white", lw=3.6, alpha=0.8, zorder=zorder)
         _lines(ax, routes.geometry, color=color, lw=2.2, ls=ls, zorder=zorder + 0.1)
@@ -224,8 +226,8 @@ def _extent(layers: Mapping[str, Any], fire: FireTimes, s2_bounds: Any = None) -
 # ---- the figures ------------------------------------------------------------------------------
 
 
-def s2_views(path: Path, s2_stack: Path, *, crs: Any, synthetic: bool, source: str = "", active_fire: Path | None = None,
-             burned: Any = None, dpi: int = 120) -> Path | None:
+def s2_views(path: Path, s2_stack: Path, *, crs: Any, synthetic: bool, source: str = "",
+             active_fire: Path | None = None, burned: Any = None, dpi: int = 120) -> Path | None:
     """Fig. 6 of the paper: four Sentinel-2 views side by side."""
     import matplotlib.pyplot as plt
 
@@ -411,7 +413,8 @@ def routes_figure(path: Path, routes: Any, shelters: Any, edges: Any, fire: Fire
             if lab and g is not None and not g.is_empty:
                 p = g.interpolate(0.5, normalized=True)
                 ax.annotate(str(lab), (p.x, p.y), fontsize=7, color="#b00000", zorder=12, ha="center",
-                            bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.85, "edgecolor": "none"})
+                            bbox={"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.85,
+                                  "edgecolor": "none"})
         handles = [*_road_handles(edges), *_route_handles()]
         if with_fire and fire.available:
             handles.insert(2, F.patch_handle("fire by ETA", C["fire"], alpha=0.6))
@@ -438,7 +441,8 @@ def _eta_minutes(routes: Any, reference_time: datetime | None = None) -> float:
 
 
 def overview(path: Path, layers: Mapping[str, Any], fire: FireTimes, *, crs: Any, synthetic: bool,
-             extent: Sequence[float], name: str, source: str = "", s2_stack: Path | None = None, dpi: int = 120) -> Path:
+             extent: Sequence[float], name: str, source: str = "", s2_stack: Path | None = None,
+             dpi: int = 120) -> Path:
     """Everything on one map: Sentinel-2 backdrop, fire isochrones, roads, routes, shelters."""
     fig, ax = F.map_axes(extent=extent, crs=crs, title=f"{name}: fire, roads and escape routes", facecolor="#303030",
                          figsize=(8.6, 7.0))
@@ -502,7 +506,8 @@ def _poly_patch(geom: Any, color: Any, alpha: float) -> Any:
             xy = np.asarray(ring.coords)[:, :2]
             verts += list(xy)
             codes += [MPath.MOVETO] + [MPath.LINETO] * (len(xy) - 2) + [MPath.CLOSEPOLY]
-    return PathPatch(MPath(verts, codes), facecolor=color, edgecolor=(0.4, 0, 0, 0.8), linewidth=0.5, alpha=alpha, zorder=2)
+    return PathPatch(MPath(verts, codes), facecolor=color, edgecolor=(0.4, 0, 0, 0.8), linewidth=0.5, alpha=alpha,
+                     zorder=2)
 
 
 def fire_route_gif(path: Path, fire: FireTimes, layers: Mapping[str, Any], *, crs: Any, synthetic: bool,
@@ -563,7 +568,8 @@ def fire_route_gif(path: Path, fire: FireTimes, layers: Mapping[str, Any], *, cr
             ax.plot(shel.geometry.x, shel.geometry.y, "o", color=C["shelter"], markersize=9, markeredgecolor="black",
                     zorder=9, linestyle="none")
         _finish(fig, ax, [*_road_handles(layers.get("road_edges")), F.patch_handle("fire", C["fire"], alpha=0.6),
-                          F.line_handle("route", C["route"], ls="--"), F.marker_handle("traveller", C["start"], edgecolor="white"),
+                          F.line_handle("route", C["route"], ls="--"),
+                          F.marker_handle("traveller", C["start"], edgecolor="white"),
                           F.marker_handle("shelter", C["shelter"])], crs=crs, synthetic=synthetic, source=source)
         fig.subplots_adjust(left=0.1, right=0.70, bottom=0.1, top=0.93)
         fig.set_dpi(dpi)
@@ -636,8 +642,9 @@ def draw_all(run_dir: Path, layers: Mapping[str, Any], *, rasters: Sequence[Path
     edges = layers.get("road_edges")
     jobs: list[tuple[str, Any]] = []
     if s2_stack is not None:
-        jobs.append(("quicklook_s2_views", lambda: s2_views(qdir / "map_s2_views.png", s2_stack, crs=crs, synthetic=synthetic,
-                                                            source=src, active_fire=by_stem.get("active_fire"),
+        jobs.append(("quicklook_s2_views", lambda: s2_views(qdir / "map_s2_views.png", s2_stack, crs=crs,
+                                                            synthetic=synthetic, source=src,
+                                                            active_fire=by_stem.get("active_fire"),
                                                             burned=layers.get("burned_area"), dpi=dpi)))
     if edges is not None and len(edges):
         jobs.append(("quicklook_road_condition", lambda: road_condition(
@@ -652,8 +659,9 @@ def draw_all(run_dir: Path, layers: Mapping[str, Any], *, rasters: Sequence[Path
         jobs.append(("quicklook_routes", lambda: routes_figure(
             qdir / "map_routes.png", routes, layers.get("shelters"), edges, fire, crs=crs, synthetic=synthetic,
             extent=extent, source=src, dpi=dpi)))
-    jobs.append(("quicklook_overview", lambda: overview(qdir / "map_overview.png", layers, fire, crs=crs, synthetic=synthetic,
-                                                        extent=extent, name=name, source=src, s2_stack=s2_stack, dpi=dpi)))
+    jobs.append(("quicklook_overview", lambda: overview(qdir / "map_overview.png", layers, fire, crs=crs,
+                                                        synthetic=synthetic, extent=extent, name=name, source=src,
+                                                        s2_stack=s2_stack, dpi=dpi)))
     if animation and (fire.available or (routes is not None and len(routes))):
         jobs.append(("animation_fire_routes", lambda: fire_route_gif(
             qdir / "map_fire_routes.gif", fire, layers, crs=crs, synthetic=synthetic, reference_time=reference_time,

@@ -124,7 +124,8 @@ def write_run_catalog(run_dir: str | Path, name: str, *, files: Mapping[str, Pat
     _write_json(cat_path, run_cat)
     children = []
     for sub in sorted(root_dir.iterdir()):
-        if sub.is_symlink() or not sub.is_dir() or not (sub / "catalog.json").exists() or not (sub / "item.json").exists():
+        if (sub.is_symlink() or not sub.is_dir() or not (sub / "catalog.json").exists()
+                or not (sub / "item.json").exists()):
             continue
         children.append({"rel": "child", "href": f"./{sub.name}/catalog.json", "type": "application/json",
                          "title": f"run {sub.name}"})
@@ -136,7 +137,8 @@ def write_run_catalog(run_dir: str | Path, name: str, *, files: Mapping[str, Pat
     return {"stac_item": item_path, "stac_catalog": cat_path, "stac_root": root_path}
 
 
-def run_folder_assets(run_dir: str | Path, name: str, logical: Mapping[str, str | Path] | None = None) -> dict[str, Path]:
+def run_folder_assets(run_dir: str | Path, name: str,
+                      logical: Mapping[str, str | Path] | None = None) -> dict[str, Path]:
     """The files of a run folder worth cataloguing, keyed by logical name where the manifest
     (``logical``: name -> path relative to the run folder) gives one, else by a name derived
     from the file: ``gpkg``, ``fire_geojson``, ``routes_geojson``, ``qgis_project``,
