@@ -5,14 +5,16 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.geofire-installed
 DEMO_DATA ?= data/demo
+TORCH_INDEX ?= https://download.pytorch.org/whl/cpu
 
 .PHONY: demo test install lint bench clean-outputs
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	# CPU build of torch from the local wheel cache; installed first so no dependency pulls CUDA
-	$(PY) -m pip install -q torch==2.13.0
+	# the CPU build of torch, installed first so no dependency pulls the CUDA build (a local wheel
+	# cache that holds it is used as well)
+	$(PY) -m pip install -q torch==2.13.0 --index-url $(TORCH_INDEX) || $(PY) -m pip install -q torch==2.13.0
 	$(PY) -m pip install -q -e '.[dev]'
 	touch $(STAMP)
 
