@@ -141,8 +141,10 @@ def load_aoi(source: str | os.PathLike[str] | BaseGeometry, *, crs: Any = None, 
     else:
         dst = CRS.from_user_input(crs)
         if not dst.is_projected:
-            raise CRSError(f"processing CRS {dst.to_string()} is not projected; use a metric CRS (e.g. a UTM zone) or leave crs unset")
-    label = name or (Path(os.fspath(source)).stem if isinstance(source, (str, os.PathLike)) and Path(os.fspath(source)).suffix else "aoi")
+            raise CRSError(f"processing CRS {dst.to_string()} is not projected; "
+                           "use a metric CRS (e.g. a UTM zone) or leave crs unset")
+    label = name or (Path(os.fspath(source)).stem
+                     if isinstance(source, (str, os.PathLike)) and Path(os.fspath(source)).suffix else "aoi")
     return AOI(to_crs(geom, src_crs, dst), dst, label)
 
 
@@ -163,7 +165,8 @@ def _read_geometry(source: Any, source_crs: Any) -> tuple[BaseGeometry, CRS]:
         if df.empty:
             raise InputDataError(f"{path}: the AOI file has no features")
         if df.crs is None:
-            raise CRSError(f"{path}: the AOI file has no CRS; GeoJSON without one is lon/lat, other formats must declare it")
+            raise CRSError(f"{path}: the AOI file has no CRS; "
+                           "GeoJSON without one is lon/lat, other formats must declare it")
         return shapely.union_all(df.geometry.values), CRS.from_user_input(df.crs)
     try:
         return shapely.from_wkt(text), CRS.from_user_input(source_crs or WGS84)

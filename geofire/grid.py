@@ -299,7 +299,8 @@ def open_raster(path: str | os.PathLike[str], **kwargs: Any) -> Any:
     """
     p = os.fspath(path)
     if not p.startswith("/vsi") and not Path(p).exists():
-        raise InputDataError(f"{p}: file not found. Check the path (relative paths are resolved from the workflow file).")
+        raise InputDataError(f"{p}: file not found. "
+                             "Check the path (relative paths are resolved from the workflow file).")
     try:
         return rasterio.open(p, **kwargs)
     except rasterio.errors.RasterioIOError as exc:

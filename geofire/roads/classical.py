@@ -18,8 +18,9 @@ connected shapes, whereas roofs and fields are compact. The extractor:
 
 The two colour thresholds were chosen on the *training* columns of the SpaceNet Vegas tile
 (a grid of 12 settings), never on its held-out part; the shape thresholds are a priori (roads are
-under 25 m wide, at least 30 m long). Output: a road "probability" that is 1 on kept components and 0 elsewhere (a crisp mask; it
-plugs into the same tiled engine as the networks). Inputs are 0..255 (8-bit DN or stretched).
+under 25 m wide, at least 30 m long). Output: a road "probability" that is 1 on kept components
+and 0 elsewhere (a crisp mask; it plugs into the same tiled engine as the networks). Inputs are
+0..255 (8-bit DN or stretched).
 """
 
 from __future__ import annotations

@@ -366,7 +366,8 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
     pos, vals = cols.get("highway")
     for j, val in enumerate(vals):
         if not isinstance(val, str) or not val.strip():
-            out.append(GraphProblem("edge", where[pos[j]], "highway", f"{val!r} is not a road class name (a non-empty str)"))
+            out.append(GraphProblem("edge", where[pos[j]], "highway",
+                                    f"{val!r} is not a road class name (a non-empty str)"))
     pos, vals = cols.get("name")
     suspect = [j for j, val in enumerate(vals) if type(val) is not str or _text_suspect(val)]
     for j in suspect:
@@ -406,7 +407,8 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
     for j, val in enumerate(vals):
         i = int(pos[j])
         if not isinstance(val, str) or val not in CONDITIONS:
-            out.append(GraphProblem("edge", where[i], "condition", f"{val!r} is not one of {', '.join(sorted(CONDITIONS))}"))
+            out.append(GraphProblem("edge", where[i], "condition",
+                                    f"{val!r} is not one of {', '.join(sorted(CONDITIONS))}"))
         elif has_ndvi[i] and (val == "unknown") != bool(np.isnan(ndvi[i])):
             out.append(GraphProblem("edge", where[i], "condition", f"{val!r} with ndvi {ndvi[i]!r}: the condition is "
                                     "'unknown' exactly where ndvi is NaN"))

@@ -142,7 +142,8 @@ def evaluate_ortho(ortho: str | os.PathLike[str], truth_mask: str | os.PathLike[
             sub = lines[sel]
             if sub.empty:
                 continue
-            m = rasterize([(g.buffer(w / 2, cap_style="flat"), 1) for g, w in zip(sub.geometry, sub["width_m"], strict=True)],
+            m = rasterize([(g.buffer(w / 2, cap_style="flat"), 1)
+                           for g, w in zip(sub.geometry, sub["width_m"], strict=True)],
                           out_shape=grid.shape, transform=grid.transform) > 0
             res[f"recall_{kind}"] = float(pm[m].mean()) if m.any() else float("nan")
     G = mask_to_graph(pm.astype(np.uint8), grid, graph_params)

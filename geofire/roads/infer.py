@@ -69,7 +69,8 @@ def _starts(length: int, tile: int, stride: int) -> list[int]:
 
 
 def band_stretch(sample: np.ndarray, nodata_mask: np.ndarray | None = None,
-                 percentiles: tuple[float, float] = (1.0, 99.0), *, joint_rgb: bool = True) -> list[tuple[float, float]]:
+                 percentiles: tuple[float, float] = (1.0, 99.0), *,
+                 joint_rgb: bool = True) -> list[tuple[float, float]]:
     """Per-band (low, high) percentiles of a sample (C, h, w) of the image, for a linear stretch
     to 0..255. With ``joint_rgb`` the first three bands (R, G, B) share one (low, high) taken
     over all three, so colours keep their ratios (grey stays grey); other bands (NIR) get their

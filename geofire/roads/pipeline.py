@@ -365,7 +365,8 @@ def plot_road_graph(G: nx.MultiDiGraph, path: str | os.PathLike[str], *, title: 
                                                                    [G.nodes[v]["x"], G.nodes[v]["y"]]])
         segs.setdefault(d.get("condition", "unknown"), []).append(xy)
     for c, lst in segs.items():
-        ax.add_collection(LineCollection(lst, colors=colours.get(c, "#888888"), linewidths=1.5, label=f"{c} ({len(lst)})"))
+        ax.add_collection(LineCollection(lst, colors=colours.get(c, "#888888"), linewidths=1.5,
+                                         label=f"{c} ({len(lst)})"))
     ax.autoscale()
     ax.set_aspect("equal")
     ax.legend(loc="lower right", fontsize=8)

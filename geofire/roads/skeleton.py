@@ -376,7 +376,8 @@ def _bridge_gaps(G: nx.MultiGraph, gap_m: float, angle_deg: float) -> int:
         if comp[a] == comp[b] and nx.has_path(G, a, b):
             # same component: bridge only if it closes a real gap (path much longer than gap)
             try:
-                if nx.shortest_path_length(G, a, b, weight=lambda u, v, d: min(_len(e["coords"]) for e in d.values())) < 3 * L:
+                if nx.shortest_path_length(G, a, b,
+                                           weight=lambda u, v, d: min(_len(e["coords"]) for e in d.values())) < 3 * L:
                     continue
             except nx.NetworkXNoPath:
                 pass

@@ -161,7 +161,8 @@ def make_scene(size: int | tuple[int, int] = 512, *, seed: int = 0, res_m: float
             img[c][sel] = roof[c] * rng.uniform(0.9, 1.05)
         img[3][sel] = roof.mean() * 0.9
     # trees over everything (crowns may cover road edges), shadows to the south-east
-    n_tree = {"desert": int(rng.integers(0, 15)), "forest": int(rng.integers(600, 2000))}.get(kind, int(rng.integers(5, 120)))
+    n_tree = {"desert": int(rng.integers(0, 15)),
+              "forest": int(rng.integers(600, 2000))}.get(kind, int(rng.integers(5, 120)))
     crowns = shrubs.copy()
     for _ in range(n_tree):
         cx, cy = int(rng.uniform(0, W)), int(rng.uniform(0, H))

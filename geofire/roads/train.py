@@ -107,7 +107,8 @@ def rasterise_lines(lines: Any, grid: Any, *, half_width_m: float | None = None)
             hw = np.full(len(g), 2.0)
     else:
         hw = np.full(len(g), float(half_width_m))
-    geoms = [geom.buffer(float(h), cap_style="flat") for geom, h in zip(g.geometry, hw, strict=True) if geom is not None]
+    geoms = [geom.buffer(float(h), cap_style="flat")
+             for geom, h in zip(g.geometry, hw, strict=True) if geom is not None]
     if not geoms:
         return np.zeros(grid.shape, np.uint8)
     return rasterize([(x, 1) for x in geoms], out_shape=grid.shape, transform=grid.transform, dtype="uint8")
@@ -161,7 +162,8 @@ class GeoTiffLines:
                       if col else np.full(len(lines), 2.0))
             else:
                 hw = np.full(len(lines), float(self.half_width_m))
-            polys = gpd.GeoSeries([g.buffer(float(h), cap_style="flat") for g, h in zip(lines.geometry, hw, strict=True)],
+            polys = gpd.GeoSeries([g.buffer(float(h), cap_style="flat")
+                                   for g, h in zip(lines.geometry, hw, strict=True)],
                                   crs=utm).to_crs(grid.crs)
             from rasterio.features import rasterize
 
@@ -495,7 +497,8 @@ def main_train(args: argparse.Namespace) -> int:
     if args.val_deepglobe:
         val.append(DeepGlobeFolder(args.val_deepglobe))
     if args.val_synthetic:
-        val.append(SyntheticScenes(args.val_synthetic, seed=900000, bands=[b - 1 for b in bands] if max(bands) <= 4 else [0, 1, 2]))
+        val.append(SyntheticScenes(args.val_synthetic, seed=900000,
+                                   bands=[b - 1 for b in bands] if max(bands) <= 4 else [0, 1, 2]))
     device = args.device
     if device == "auto":
         import torch

@@ -153,7 +153,9 @@ class CSRGraph:
         return g
 
     @classmethod
-    def from_networkx(cls, G: nx.MultiDiGraph, *, attrs: tuple[str, ...] = ("condition", "speed_mps", "walk_speed_mps", "name", "highway", "ndvi")) -> CSRGraph:
+    def from_networkx(cls, G: nx.MultiDiGraph, *,
+                      attrs: tuple[str, ...] = ("condition", "speed_mps", "walk_speed_mps", "name", "highway", "ndvi"),
+                      ) -> CSRGraph:
         """Build from an osmnx-convention graph. Requires a projected (metric) ``G.graph['crs']``
         and node ``x``/``y``; edges without ``length`` get their geometry length (or chord).
 
@@ -218,7 +220,8 @@ class CSRGraph:
             edges.append((a, b, k))
             for c in attrs:
                 cols[c].append(d.get(c))
-        arr_attrs = {c: np.array(vals, dtype=object) for c, vals in cols.items() if any(val is not None for val in vals)}
+        arr_attrs = {c: np.array(vals, dtype=object)
+                     for c, vals in cols.items() if any(val is not None for val in vals)}
         g = cls.from_arrays(u, v, length, x, y, crs=pcrs, geometry=geoms, attrs=arr_attrs,
                             node_ids=node_ids, edges=edges)
         g.build_seconds = time.perf_counter() - t0

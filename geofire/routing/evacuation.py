@@ -93,7 +93,8 @@ class TravelModel:
     use_edge_speed: bool = True
 
     @classmethod
-    def for_mode(cls, mode: str, speeds: dict[str, float] | None = None, *, use_edge_speed: bool | None = None) -> TravelModel:
+    def for_mode(cls, mode: str, speeds: dict[str, float] | None = None, *,
+                 use_edge_speed: bool | None = None) -> TravelModel:
         """The travel model of a mode, its default speeds (:data:`DEFAULT_SPEEDS`) updated.
 
         Parameters
@@ -303,7 +304,8 @@ class RoutePlanner:
         self.travel = travel
         self.margin = float(safety_margin_s)
         self.spacing = sample_spacing_m
-        self.tt = np.ascontiguousarray(travel.travel_times(csr) if travel_time_s is None else travel_time_s, dtype=np.float64)
+        self.tt = np.ascontiguousarray(travel.travel_times(csr) if travel_time_s is None else travel_time_s,
+                                       dtype=np.float64)
         if self.tt.shape != (csr.n_slots,):
             raise ConfigError("travel_time_s must have one value per CSR slot")
         # A* lower bound: straight line at the top speed, scaled by the smallest length/chord
@@ -347,7 +349,8 @@ class RoutePlanner:
         self.grid = grid
         self.closes = slot_closing_times(a, grid, self.csr.slot_geometries(), spacing=self.spacing)
         self.node_fire_s = point_arrival_s(a, grid, self.csr.x, self.csr.y)
-        log.info("closing times: %d of %d edges reached by the fire", int(np.isfinite(self.closes).sum()), self.csr.n_slots)
+        log.info("closing times: %d of %d edges reached by the fire", int(np.isfinite(self.closes).sum()),
+                 self.csr.n_slots)
 
     def _part_closes(self, geom: Any) -> float:
         if self.arrival_min is None or self.grid is None:
@@ -889,7 +892,8 @@ class RoutePlanner:
         msg = (f"{start.id}: NO SAFE ROUTE to any of {len(shelters)} shelter(s) departing at t={t0:.0f} s. " +
                "; ".join(f"{k}: {v}" for k, v in blocked.items()))
         if sip is not None:
-            spare = "no fire reaches it" if not math.isfinite(sip["spare_s"]) else f"{sip['spare_s'] / 60:.0f} min before fire"
+            spare = ("no fire reaches it" if not math.isfinite(sip["spare_s"])
+                     else f"{sip['spare_s'] / 60:.0f} min before fire")
             msg += f". Shelter-in-place candidate: node {sip['node']} at x={sip['x']:.0f}, y={sip['y']:.0f} ({spare})"
         return EvacuationResult(start=start, snap=q.start_snaps[i], depart_s=t0, status="no_safe_route",
                                 routes=[], latest_departure_s=latest, blocked=blocked, shelter_in_place=sip,

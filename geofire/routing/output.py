@@ -70,7 +70,8 @@ def routes_geojson(results: Sequence[EvacuationResult], crs: Any, reference_time
             feats.append({
                 "type": "Feature",
                 "geometry": {"type": "LineString",
-                             "coordinates": [[round(float(a), 7), round(float(b), 7)] for a, b in zip(lon, lat, strict=True)]},
+                             "coordinates": [[round(float(a), 7), round(float(b), 7)]
+                                             for a, b in zip(lon, lat, strict=True)]},
                 "properties": props,
             })
     bbox = None
@@ -92,7 +93,8 @@ def write_routes_geojson(path: str | os.PathLike[str], results: Sequence[Evacuat
 
 
 def routing_layers(planner: RoutePlanner, results: Sequence[EvacuationResult], shelters: Sequence[Place],
-                   reference_time: datetime, *, trigger: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
+                   reference_time: datetime, *,
+                   trigger: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> dict[str, Any]:
     """GeoDataFrames ``routes``, ``shelters``, ``trigger_points`` (and ``evacuees``) in the graph CRS."""
     import geopandas as gpd
     import shapely
@@ -141,7 +143,8 @@ def routing_layers(planner: RoutePlanner, results: Sequence[EvacuationResult], s
         lat, _, shelter_idx = trigger
         n = planner.csr.n_nodes
         lat = lat[:n]
-        status = np.where(np.isposinf(lat), "not threatened", np.where(np.isneginf(lat), "no safe departure", "leave before"))
+        status = np.where(np.isposinf(lat), "not threatened",
+                          np.where(np.isneginf(lat), "no safe departure", "leave before"))
         tp = gpd.GeoDataFrame({
             "node": [str(v) for v in planner.csr.node_ids],
             "status": status,
