@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -75,6 +75,19 @@ def _hex(rgb: Sequence[int]) -> str:
 
 @dataclass
 class SymbolLayer:
+    """One QGIS symbol layer (``QgsSymbolLayer``): its class and properties.
+
+    The first field, ``cls`` (str), is the symbol-layer class: ``SimpleFill``, ``SimpleLine``,
+    ``SimpleMarker`` or ``MarkerLine``.
+
+    Parameters
+    ----------
+    props : dict of str to str
+        Its properties, as QGIS writes them.
+    sub : Symbol or None, optional
+        The sub-symbol (the markers of a ``MarkerLine``).
+    """
+
     cls: str
     props: dict[str, str]
     sub: Symbol | None = None
@@ -82,11 +95,35 @@ class SymbolLayer:
 
 @dataclass
 class Symbol:
+    """A QGIS symbol: symbol layers drawn bottom to top.
+
+    Parameters
+    ----------
+    kind : str
+        ``fill``, ``line`` or ``marker``.
+    layers : list of SymbolLayer
+        The symbol layers, bottom first.
+    alpha : float, optional
+        Opacity, 0 (transparent) to 1.
+    """
+
     kind: str  # fill | line | marker
     layers: list[SymbolLayer]
     alpha: float = 1.0
 
     def xml(self, name: str) -> ET.Element:
+        """The ``<symbol>`` element.
+
+        Parameters
+        ----------
+        name : str
+            The symbol's name (its key in the renderer: ``0``, ``1``, ...).
+
+        Returns
+        -------
+        xml.etree.ElementTree.Element
+            The element, sub-symbols included.
+        """
         s = ET.Element("symbol", {"type": self.kind, "name": name, "alpha": f"{self.alpha:g}",
                                   "clip_to_extent": "1", "force_rhr": "0", "frame_rate": "10",
                                   "is_animated": "0"})
@@ -114,6 +151,22 @@ def _dd_props(tag: str) -> ET.Element:
 
 
 def simple_fill(color: Sequence[int], outline: Sequence[int], width: float = 0.3, style: str = "solid") -> SymbolLayer:
+    """A ``SimpleFill`` symbol layer.
+
+    Parameters
+    ----------
+    color, outline : sequence of int
+        Fill and outline colour, (R, G, B[, A]) 0-255.
+    width : float, optional
+        Outline width (mm).
+    style : str, optional
+        Fill style (``solid``, ``no``, ``b_diagonal``, ...).
+
+    Returns
+    -------
+    SymbolLayer
+        The symbol layer.
+    """
     return SymbolLayer("SimpleFill", {
         "border_width_map_unit_scale": "3x:0,0,0,0,0,0", "color": _c(color), "joinstyle": "bevel",
         "offset": "0,0", "offset_map_unit_scale": "3x:0,0,0,0,0,0", "offset_unit": "MM",
@@ -122,6 +175,22 @@ def simple_fill(color: Sequence[int], outline: Sequence[int], width: float = 0.3
 
 
 def simple_line(color: Sequence[int], width: float, penstyle: str = "solid") -> SymbolLayer:
+    """A ``SimpleLine`` symbol layer with round caps and joins.
+
+    Parameters
+    ----------
+    color : sequence of int
+        Line colour, (R, G, B[, A]) 0-255.
+    width : float
+        Line width (mm).
+    penstyle : str, optional
+        ``solid``, ``dash``, ``dot``, ...
+
+    Returns
+    -------
+    SymbolLayer
+        The symbol layer.
+    """
     return SymbolLayer("SimpleLine", {
         "capstyle": "round", "joinstyle": "round", "line_color": _c(color), "line_style": penstyle,
         "line_width": f"{width:g}", "line_width_unit": "MM", "offset": "0", "offset_unit": "MM",
@@ -132,6 +201,28 @@ def simple_line(color: Sequence[int], width: float, penstyle: str = "solid") -> 
 def simple_marker(color: Sequence[int], size: float, shape: str = "circle",
                   outline: Sequence[int] = (35, 35, 35, 255), outline_width: float = 0.4,
                   angle: float = 0.0) -> SymbolLayer:
+    """A ``SimpleMarker`` symbol layer.
+
+    Parameters
+    ----------
+    color : sequence of int
+        Fill colour, (R, G, B[, A]) 0-255.
+    size : float
+        Diameter (mm).
+    shape : str, optional
+        QGIS marker shape (``circle``, ``star``, ``triangle``, ``cross2``, ``filled_arrowhead``, ...).
+    outline : sequence of int, optional
+        Outline colour, (R, G, B[, A]) 0-255.
+    outline_width : float, optional
+        Outline width (mm).
+    angle : float, optional
+        Rotation (degrees clockwise).
+
+    Returns
+    -------
+    SymbolLayer
+        The symbol layer.
+    """
     return SymbolLayer("SimpleMarker", {
         "angle": f"{angle:g}", "color": _c(color), "horizontal_anchor_point": "1", "joinstyle": "bevel",
         "name": shape, "offset": "0,0", "offset_unit": "MM", "outline_color": _c(outline),
@@ -140,7 +231,25 @@ def simple_marker(color: Sequence[int], size: float, shape: str = "circle",
 
 
 def marker_line(marker: Symbol, placement: str) -> SymbolLayer:
-    """Markers on a line; ``placement`` one of firstvertex, lastvertex, interval, centralpoint."""
+    """Markers on a line (a ``MarkerLine`` symbol layer, markers rotated with the line).
+
+    Parameters
+    ----------
+    marker : Symbol
+        The marker symbol.
+    placement : str
+        ``firstvertex``, ``lastvertex``, ``interval`` (every 12 mm) or ``centralpoint``.
+
+    Returns
+    -------
+    SymbolLayer
+        The symbol layer.
+
+    Raises
+    ------
+    KeyError
+        An unknown ``placement``.
+    """
     new = {"firstvertex": "FirstVertex", "lastvertex": "LastVertex", "interval": "Interval",
            "centralpoint": "CentralPoint"}[placement]
     return SymbolLayer("MarkerLine", {
@@ -150,10 +259,38 @@ def marker_line(marker: Symbol, placement: str) -> SymbolLayer:
 
 
 def fill_symbol(color: Sequence[int], outline: Sequence[int], width: float = 0.3) -> Symbol:
+    """A fill symbol of one :func:`simple_fill` layer (solid fill).
+
+    Parameters
+    ----------
+    color, outline, width : sequence of int, sequence of int, float
+        Fill colour, outline colour (R, G, B[, A] 0-255) and outline width (mm), as for
+        :func:`simple_fill`.
+
+    Returns
+    -------
+    Symbol
+        The symbol.
+    """
     return Symbol("fill", [simple_fill(color, outline, width)])
 
 
 def marker_symbol(color: Sequence[int], size: float, shape: str = "circle", **kw: Any) -> Symbol:
+    """A marker symbol of one :func:`simple_marker` layer.
+
+    Parameters
+    ----------
+    color, size, shape : sequence of int, float, str
+        Fill colour (R, G, B[, A] 0-255), diameter (mm) and QGIS marker shape, as for
+        :func:`simple_marker`.
+    **kw : Any
+        ``outline``, ``outline_width`` and ``angle`` of :func:`simple_marker`.
+
+    Returns
+    -------
+    Symbol
+        The symbol.
+    """
     return Symbol("marker", [simple_marker(color, size, shape, **kw)])
 
 
@@ -167,6 +304,18 @@ def _renderer_base(kind: str, **attrs: str) -> ET.Element:
 
 
 def single_symbol(sym: Symbol) -> ET.Element:
+    """A single-symbol renderer.
+
+    Parameters
+    ----------
+    sym : Symbol
+        The symbol every feature gets.
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The ``<renderer-v2 type="singleSymbol">`` element.
+    """
     r = _renderer_base("singleSymbol")
     ET.SubElement(r, "symbols").append(sym.xml("0"))
     ET.SubElement(r, "rotation")
@@ -175,6 +324,22 @@ def single_symbol(sym: Symbol) -> ET.Element:
 
 
 def categorized(attr: str, cats: Sequence[tuple[Any, str, Symbol]], source: Symbol) -> ET.Element:
+    """A categorised renderer: one symbol per value of a field.
+
+    Parameters
+    ----------
+    attr : str
+        The field.
+    cats : sequence of (value, str, Symbol)
+        Per category: the value (bool, int, float or str), its legend label and its symbol.
+    source : Symbol
+        The renderer's source symbol (what QGIS starts new categories from).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The ``<renderer-v2 type="categorizedSymbol">`` element.
+    """
     r = _renderer_base("categorizedSymbol", attr=attr)
     ce = ET.SubElement(r, "categories")
     se = ET.SubElement(r, "symbols")
@@ -206,6 +371,24 @@ def _cat_type(v: Any) -> str:
 
 def graduated(attr: str, ranges: Sequence[tuple[float, float, str, Symbol]], source: Symbol,
               order_desc: bool = False) -> ET.Element:
+    """A graduated renderer: one symbol per value range of a numeric field.
+
+    Parameters
+    ----------
+    attr : str
+        The numeric field.
+    ranges : sequence of (float, float, str, Symbol)
+        Per class: lower and upper bound (in the field's unit), legend label and symbol.
+    source : Symbol
+        The renderer's source symbol.
+    order_desc : bool, optional
+        Draw features in descending order of ``attr`` (so the lowest values end up on top).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The ``<renderer-v2 type="graduatedSymbol">`` element.
+    """
     r = _renderer_base("graduatedSymbol", attr=attr, graduatedMethod="GraduatedColor",
                        enableorderby="1" if order_desc else "0")
     re_ = ET.SubElement(r, "ranges")
@@ -230,11 +413,58 @@ def graduated(attr: str, ranges: Sequence[tuple[float, float, str, Symbol]], sou
 def simple_labeling(field_or_expr: str, *, is_expression: bool = False, placement: int = 0,
                     color: Sequence[int] = (0, 0, 0, 255), size: float = 9.0, bold: bool = False,
                     dist_mm: float = 1.5, show_all: bool = False, priority: int = 5) -> ET.Element:
-    """QgsPalLayerSettings as XML; ``placement`` 0 = around point, 2 = along line (parallel).
-    ``show_all``: draw even labels that collide (else QGIS drops colliding ones)."""
+    """Simple labelling (``QgsPalLayerSettings``) as XML: DejaVu Sans with a white buffer.
+
+    Parameters
+    ----------
+    field_or_expr : str
+        The field to label with, or a QGIS expression.
+    is_expression : bool, optional
+        ``field_or_expr`` is an expression.
+    placement : int, optional
+        QGIS placement mode: 0 around the point, 2 along the line (parallel).
+    color : sequence of int, optional
+        Text colour, (R, G, B[, A]) 0-255.
+    size : float, optional
+        Font size (points).
+    bold : bool, optional
+        Bold text.
+    dist_mm : float, optional
+        Distance of the label from the feature (mm).
+    show_all : bool, optional
+        Draw even labels that collide (else QGIS drops colliding ones).
+    priority : int, optional
+        Label priority, 0 (low) to 10 (high).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The ``<labeling type="simple">`` element.
+    """
     lab = ET.Element("labeling", {"type": "simple"})
     st = ET.SubElement(lab, "settings", {"calloutType": "simple"})
-    ts = ET.SubElement(st, "text-style", {
+    st.append(_text_style(field_or_expr, is_expression, color, size, bold))
+    ET.SubElement(st, "text-format", {"wrapChar": "", "autoWrapLength": "0", "useMaxLineLengthForAutoWrap": "1",
+                                      "multilineAlign": "0", "addDirectionSymbol": "0", "formatNumbers": "0",
+                                      "decimals": "3", "plussign": "0", "reverseDirectionSymbol": "0",
+                                      "placeDirectionSymbol": "0", "leftDirectionSymbol": "<",
+                                      "rightDirectionSymbol": ">"})
+    st.append(_label_placement(placement, dist_mm, priority))
+    ET.SubElement(st, "rendering", {
+        "drawLabels": "1", "obstacle": "1", "obstacleFactor": "1", "obstacleType": "1", "scaleVisibility": "0",
+        "scaleMin": "0", "scaleMax": "0", "fontLimitPixelSize": "0", "fontMinPixelSize": "3",
+        "fontMaxPixelSize": "10000",
+        "upsidedownLabels": "0", "limitNumLabels": "0", "maxNumLabels": "2000", "mergeLines": "0",
+        "minFeatureSize": "0", "displayAll": "1" if show_all else "0", "labelPerPart": "0", "zIndex": "0",
+        "unplacedVisibility": "0"})
+    st.append(_dd_props("dd_properties"))
+    return lab
+
+
+def _text_style(field_or_expr: str, is_expression: bool, color: Sequence[int], size: float,
+                bold: bool) -> ET.Element:
+    """The ``<text-style>`` of a label: the text, its font and a white buffer."""
+    ts = ET.Element("text-style", {
         "fieldName": field_or_expr, "isExpression": "1" if is_expression else "0",
         "fontFamily": "DejaVu Sans", "fontSize": f"{size:g}", "fontSizeUnit": "Point",
         "fontWeight": "75" if bold else "50", "fontItalic": "0", "fontUnderline": "0", "fontStrikeout": "0",
@@ -252,30 +482,44 @@ def simple_labeling(field_or_expr: str, *, is_expression: bool = False, placemen
     ET.SubElement(ts, "shadow", {"shadowDraw": "0"})
     ET.SubElement(ts, "dd_properties")
     ET.SubElement(ts, "substitutions")
-    ET.SubElement(st, "text-format", {"wrapChar": "", "autoWrapLength": "0", "useMaxLineLengthForAutoWrap": "1",
-                                      "multilineAlign": "0", "addDirectionSymbol": "0", "formatNumbers": "0",
-                                      "decimals": "3", "plussign": "0", "reverseDirectionSymbol": "0",
-                                      "placeDirectionSymbol": "0", "leftDirectionSymbol": "<", "rightDirectionSymbol": ">"})
-    ET.SubElement(st, "placement", {
+    return ts
+
+
+def _label_placement(placement: int, dist_mm: float, priority: int) -> ET.Element:
+    """The ``<placement>`` of a label: mode, distance from the feature (mm) and priority."""
+    return ET.Element("placement", {
         "placement": str(placement), "placementFlags": "10", "dist": f"{dist_mm:g}", "distUnits": "MM",
-        "offsetType": "0", "quadOffset": "4", "priority": str(priority), "repeatDistance": "0", "repeatDistanceUnits": "MM",
+        "offsetType": "0", "quadOffset": "4", "priority": str(priority), "repeatDistance": "0",
+        "repeatDistanceUnits": "MM",
         "maxCurvedCharAngleIn": "25", "maxCurvedCharAngleOut": "-25", "centroidWhole": "0", "centroidInside": "0",
         "fitInPolygonOnly": "0", "overrunDistance": "0", "overrunDistanceUnit": "MM", "lineAnchorPercent": "0.5",
-        "lineAnchorType": "0", "geometryGenerator": "", "geometryGeneratorEnabled": "0", "geometryGeneratorType": "PointGeometry",
+        "lineAnchorType": "0", "geometryGenerator": "", "geometryGeneratorEnabled": "0",
+        "geometryGeneratorType": "PointGeometry",
         "layerType": "LineGeometry" if placement in (2, 3) else "PointGeometry", "xOffset": "0", "yOffset": "0",
-        "offsetUnits": "MM", "rotationAngle": "0", "preserveRotation": "1", "predefinedPositionOrder": "TR,TL,BR,BL,R,L,TSR,BSR"})
-    ET.SubElement(st, "rendering", {
-        "drawLabels": "1", "obstacle": "1", "obstacleFactor": "1", "obstacleType": "1", "scaleVisibility": "0",
-        "scaleMin": "0", "scaleMax": "0", "fontLimitPixelSize": "0", "fontMinPixelSize": "3", "fontMaxPixelSize": "10000",
-        "upsidedownLabels": "0", "limitNumLabels": "0", "maxNumLabels": "2000", "mergeLines": "0",
-        "minFeatureSize": "0", "displayAll": "1" if show_all else "0", "labelPerPart": "0", "zIndex": "0", "unplacedVisibility": "0"})
-    st.append(_dd_props("dd_properties"))
-    return lab
+        "offsetUnits": "MM", "rotationAngle": "0", "preserveRotation": "1",
+        "predefinedPositionOrder": "TR,TL,BR,BL,R,L,TSR,BSR"})
 
 
 def temporal_element(start_field: str | None, *, end_field: str | None = None, accumulate: bool = True) -> ET.Element:
-    """QgsVectorLayerTemporalProperties: mode 1 = instant from one field (accumulating: a feature
-    stays visible from its time on), mode 2 = start and end fields; mode 0 disabled-equivalent."""
+    """Temporal properties of a vector layer (``QgsVectorLayerTemporalProperties``).
+
+    Mode 1 is an instant from one field, mode 2 start and end fields; without a start field the
+    element is disabled (mode 0).
+
+    Parameters
+    ----------
+    start_field : str or None
+        The (start) time field; None disables the temporal properties.
+    end_field : str or None, optional
+        The end time field (mode 2).
+    accumulate : bool, optional
+        A feature stays visible from its time on.
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The ``<temporal>`` element.
+    """
     enabled = start_field is not None
     mode = "2" if end_field else "1"
     t = ET.Element("temporal", {
@@ -294,7 +538,24 @@ def temporal_element(start_field: str | None, *, end_field: str | None = None, a
 
 @dataclass
 class Style:
-    """A layer style: the QML text plus what it promises (for checks and the project file)."""
+    """A layer style: the QML text plus what it promises (for checks and the project file).
+
+    Parameters
+    ----------
+    qml : str
+        The QML document.
+    renderer : str
+        The renderer type (``singleSymbol``, ``categorizedSymbol``, ``paletted``, ...).
+    description : str
+        A one-line description (the layer title in the project).
+    temporal_field : str or None, optional
+        The time field the Temporal Controller animates.
+    label_field : str or None, optional
+        The field the labels show.
+    extras : dict, optional
+        What the renderer drew: ``classes`` and ``colours`` (graduated), ``categories``
+        (value -> label).
+    """
 
     qml: str
     renderer: str
@@ -304,12 +565,32 @@ class Style:
     extras: dict[str, Any] = field(default_factory=dict)
 
     def body(self) -> list[ET.Element]:
-        """The elements inside ``<qgis>``: for embedding in a ``<maplayer>`` of a project."""
+        """The elements inside ``<qgis>``, for embedding in a ``<maplayer>`` of a project.
+
+        Returns
+        -------
+        list of xml.etree.ElementTree.Element
+            The children of the QML's root element.
+        """
         root = ET.fromstring(self.qml.split("\n", 1)[1] if self.qml.startswith("<!DOCTYPE") else self.qml)
         return list(root)
 
 
 def qml_document(children: Iterable[ET.Element], *, labels: bool = False) -> str:
+    """A QML document (QGIS 3 style file) of the given elements.
+
+    Parameters
+    ----------
+    children : iterable of xml.etree.ElementTree.Element
+        The elements inside ``<qgis>`` (renderer, labelling, ...).
+    labels : bool, optional
+        Labels are enabled.
+
+    Returns
+    -------
+    str
+        The indented document with its DOCTYPE line.
+    """
     root = ET.Element("qgis", {"version": QGIS_VERSION, "styleCategories": "AllStyleCategories",
                                "labelsEnabled": "1" if labels else "0"})
     for ch in children:
@@ -375,149 +656,221 @@ def _time_classes(values: Sequence[float], unit: str = "min") -> list[tuple[floa
     return [(edges[i], edges[i + 1], f"{edges[i]:.0f} - {edges[i + 1]:.0f} {unit}") for i in range(n)]
 
 
-def vector_style(layer: str, gdf: Any) -> Style:
-    """The default style for geofire layer ``layer`` given its data (field names, values and
-    geometry type decide categories, classes, labels and temporal fields)."""
-    kind = _geometry_kind(gdf) if len(gdf) else {"road_edges": "line", "routes": "line", "plume": "line",
-                                                 "road_nodes": "marker", "shelters": "marker",
-                                                 "fire_source": "marker", "trigger_points": "marker",
-                                                 "evacuees": "marker"}.get(layer, "fill")
-    cols = set(gdf.columns)
+@dataclass
+class _LayerLook:
+    """What a layer's builder decides: renderer, description, optional labels and time field."""
+
+    renderer: ET.Element
+    description: str
+    temporal_field: str | None = None
     labeling: ET.Element | None = None
-    temporal: ET.Element | None = None
-    tfield: str | None = None
-    lfield: str | None = None
-    desc = layer
-    extras: dict[str, Any] = {}
+    label_field: str | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
 
-    if layer == "active_fire":
-        renderer = single_symbol(fill_symbol(PALETTE["fire"], PALETTE["fire_outline"], 0.4))
-        desc = "Active fire (red)"
-        tfield = "observed_at" if "observed_at" in cols else None
-    elif layer == "burned_area":
-        renderer = single_symbol(Symbol("fill", [simple_fill(PALETTE["burned"], (60, 20, 10, 255), 0.3)]))
-        desc = "Burned area"
-    elif layer == "smoke":
-        renderer = single_symbol(Symbol("fill", [simple_fill(PALETTE["smoke"], (110, 110, 120, 180), 0.2)]))
-        desc = "Smoke"
-    elif layer == "fire_source":
-        renderer = single_symbol(marker_symbol(PALETTE["fire"][:3] + (255,), 5.0, "star", outline=(255, 230, 0, 255)))
-        desc = "Fire source (red star)"
-    elif layer == "plume":
-        if kind == "line":
-            head = marker_symbol(PALETTE["plume"], 3.0, "filled_arrowhead", outline=PALETTE["plume"])
-            renderer = single_symbol(Symbol("line", [simple_line(PALETTE["plume"], 0.6, "dash"),
-                                                     marker_line(head, "lastvertex")]))
-        else:
-            renderer = single_symbol(Symbol("fill", [simple_fill((120, 120, 130, 80), PALETTE["plume"], 0.3)]))
-        desc = "Smoke plume direction"
-    elif layer == "fire_isochrones":
-        attr = "minutes" if "minutes" in cols else next((c for c in cols if c.endswith("_min")), None)
-        vals = list(gdf[attr]) if attr else []
-        classes = _time_classes(vals)
-        if attr and classes:
-            ranges = []
-            for i, (lo, hi, label) in enumerate(classes):
-                col = YLORRD[min(i * len(YLORRD) // max(len(classes), 1), len(YLORRD) - 1)]
-                ranges.append((lo, hi, label, fill_symbol(col + (120,), (120, 0, 0, 255), 0.25)))
-            renderer = graduated(attr, ranges, fill_symbol(YLORRD[0] + (170,), (120, 0, 0, 255)), order_desc=True)
-            extras["classes"] = [(lo, hi) for lo, hi, _ in classes]
-            extras["colours"] = [_hex(YLORRD[min(i * len(YLORRD) // len(classes), len(YLORRD) - 1)]) for i in range(len(classes))]
-        else:
-            renderer = single_symbol(fill_symbol(PALETTE["fire"], PALETTE["fire_outline"]))
-        tfield = "valid_at" if "valid_at" in cols else None
-        desc = "Fire isochrones (graded by arrival time)"
-    elif layer == "road_edges":
-        if "condition" in cols and len(gdf):
-            values = sorted({v for v in gdf["condition"].dropna().unique()}, key=str)
-            values = [v.item() if hasattr(v, "item") else v for v in values]
-            cats = [(v, *_condition_colour(v)) for v in values]
-            renderer = categorized("condition", cats, Symbol("line", [simple_line(PALETTE["road_other"], 0.7)]))
-            extras["categories"] = {str(v): label for v, label, _ in cats}
-        else:
-            renderer = single_symbol(Symbol("line", [simple_line(PALETTE["road_good"], 0.8)]))
-        desc = "Road edges (green good, white poor)"
-    elif layer == "road_nodes":
-        renderer = single_symbol(marker_symbol(PALETTE["node"], 1.2, outline=PALETTE["node"], outline_width=0.1))
-        desc = "Road nodes"
-    elif layer == "routes":
-        start = marker_symbol(PALETTE["start"], 4.0, outline=(255, 255, 255, 255), outline_width=0.5)
 
-        def route_sym(color: Sequence[int], pen: str) -> Symbol:
-            return Symbol("line", [simple_line((255, 255, 255, 200), 1.9), simple_line(color, 1.2, pen),
-                                   marker_line(start, "firstvertex")])
-        if "fire_aware" in cols and gdf["fire_aware"].dropna().nunique() > 1:
-            renderer = categorized("fire_aware", [
-                (True, "route avoiding the fire", route_sym(PALETTE["route"], "solid")),
-                (False, "route ignoring the fire", route_sym(PALETTE["route_static"], "dash"))],
-                route_sym(PALETTE["route"], "solid"))
-        elif "rank" in cols and gdf["rank"].dropna().nunique() > 1:
-            ranks = sorted(int(v) for v in gdf["rank"].dropna().unique())
-            cats = [(r, "best route" if r == ranks[0] else f"alternative {r}",
-                     route_sym(PALETTE["route"], "solid") if r == ranks[0] else
-                     Symbol("line", [simple_line(PALETTE["route_static"], 0.7, "dash")])) for r in ranks]
-            renderer = categorized("rank", cats, route_sym(PALETTE["route"], "solid"))
-        else:
-            renderer = single_symbol(route_sym(PALETTE["route"], "solid"))
-        if ETA_LABEL_FIELD in cols:
-            labeling = simple_labeling(ETA_LABEL_FIELD, placement=2, color=(150, 0, 0, 255), size=9, bold=True,
-                                       show_all=True, priority=9)
-            lfield = ETA_LABEL_FIELD
-        desc = "Escape routes (red, start in blue, labelled with ETA)"
-    elif layer == "shelters":
-        renderer = single_symbol(marker_symbol(PALETTE["shelter"], 4.5, outline=(40, 40, 40, 255), outline_width=0.5))
-        name_col = next((c for c in ("name", "shelter_name", "shelter_id") if c in cols), None)
-        if name_col:
-            labeling = simple_labeling(name_col, placement=0, color=(60, 50, 0, 255), size=8, show_all=True, priority=8)
-            lfield = name_col
-        desc = "Shelters (yellow)"
-    elif layer == "trigger_points":
-        tcol = next((c for c in ("leave_by", "latest_departure", "latest_safe_departure") if c in cols), None)
-        tri = marker_symbol(PALETTE["trigger"], 3.5, "triangle", outline=(60, 30, 0, 255))
-        if "status" in cols and len(gdf):
-            look = {"leave before": ("leave before (trigger)", tri),
-                    "no safe departure": ("no safe departure", marker_symbol((150, 0, 0, 255), 3.0, "cross2",
-                                                                            outline=(150, 0, 0, 255), outline_width=0.6)),
-                    "not threatened": ("not threatened", marker_symbol((170, 170, 170, 160), 1.2, outline=(120, 120, 120, 160),
-                                                                      outline_width=0.1))}
-            values = sorted({str(v) for v in gdf["status"].dropna().unique()})
-            cats = [(v, *look.get(v, (v, marker_symbol((200, 80, 200, 255), 2.0)))) for v in values]
-            renderer = categorized("status", cats, tri)
-            if tcol:
-                labeling = simple_labeling(
-                    f"CASE WHEN \"status\" = 'leave before' THEN 'leave by ' || format_date(\"{tcol}\", 'HH:mm') || ' UTC' END",
-                    is_expression=True, placement=0, color=(120, 60, 0, 255), size=7, priority=2)
-                lfield = tcol
-        else:
-            renderer = single_symbol(tri)
-            if tcol:
-                labeling = simple_labeling(f"'leave by ' || format_date(\"{tcol}\", 'HH:mm') || ' UTC'", is_expression=True,
-                                           placement=0, color=(120, 60, 0, 255), size=8)
-                lfield = tcol
-        desc = "Trigger points (leave by)"
-    elif layer == "evacuees":
-        renderer = single_symbol(marker_symbol(PALETTE["start"], 4.0, outline=(255, 255, 255, 255), outline_width=0.5))
-        name_col = next((c for c in ("name", "start_id") if c in cols), None)
-        if name_col:
-            expr = f'"{name_col}"' + (" || ' (' || \"status\" || ')'" if "status" in cols else "")
-            labeling = simple_labeling(expr, is_expression=True, placement=0, color=(10, 50, 160, 255), size=8)
-            lfield = name_col
-        desc = "People to evacuate (start points, blue)"
+def _active_fire_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    return _LayerLook(single_symbol(fill_symbol(PALETTE["fire"], PALETTE["fire_outline"], 0.4)), "Active fire (red)",
+                      temporal_field="observed_at" if "observed_at" in cols else None)
+
+
+def _burned_area_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    return _LayerLook(single_symbol(Symbol("fill", [simple_fill(PALETTE["burned"], (60, 20, 10, 255), 0.3)])),
+                      "Burned area")
+
+
+def _smoke_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    return _LayerLook(single_symbol(Symbol("fill", [simple_fill(PALETTE["smoke"], (110, 110, 120, 180), 0.2)])),
+                      "Smoke")
+
+
+def _fire_source_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    star = marker_symbol(PALETTE["fire"][:3] + (255,), 5.0, "star", outline=(255, 230, 0, 255))
+    return _LayerLook(single_symbol(star), "Fire source (red star)")
+
+
+def _plume_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    if kind == "line":
+        head = marker_symbol(PALETTE["plume"], 3.0, "filled_arrowhead", outline=PALETTE["plume"])
+        sym = Symbol("line", [simple_line(PALETTE["plume"], 0.6, "dash"), marker_line(head, "lastvertex")])
     else:
-        renderer = single_symbol(_generic_symbol(kind, (200, 80, 200, 200)))
+        sym = Symbol("fill", [simple_fill((120, 120, 130, 80), PALETTE["plume"], 0.3)])
+    return _LayerLook(single_symbol(sym), "Smoke plume direction")
 
-    if tfield is not None:
-        temporal = temporal_element(tfield, accumulate=True)
+
+def _isochrones_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    """Graded by arrival time (YlOrRd, dark red = soon) when a minutes column has values."""
+    attr = "minutes" if "minutes" in cols else next((c for c in cols if c.endswith("_min")), None)
+    classes = _time_classes(list(gdf[attr]) if attr else [])
+    look = _LayerLook(single_symbol(fill_symbol(PALETTE["fire"], PALETTE["fire_outline"])),
+                      "Fire isochrones (graded by arrival time)",
+                      temporal_field="valid_at" if "valid_at" in cols else None)
+    if attr and classes:
+        colours = [YLORRD[min(i * len(YLORRD) // len(classes), len(YLORRD) - 1)] for i in range(len(classes))]
+        ranges = [(lo, hi, label, fill_symbol(col + (120,), (120, 0, 0, 255), 0.25))
+                  for (lo, hi, label), col in zip(classes, colours, strict=True)]
+        look.renderer = graduated(attr, ranges, fill_symbol(YLORRD[0] + (170,), (120, 0, 0, 255)), order_desc=True)
+        look.extras = {"classes": [(lo, hi) for lo, hi, _ in classes], "colours": [_hex(c) for c in colours]}
+    return look
+
+
+def _road_edges_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    """Categorised by ``condition`` (green good, white poor) when the layer has it."""
+    look = _LayerLook(single_symbol(Symbol("line", [simple_line(PALETTE["road_good"], 0.8)])),
+                      "Road edges (green good, white poor)")
+    if "condition" in cols and len(gdf):
+        values = sorted({v for v in gdf["condition"].dropna().unique()}, key=str)
+        values = [v.item() if hasattr(v, "item") else v for v in values]
+        cats = [(v, *_condition_colour(v)) for v in values]
+        look.renderer = categorized("condition", cats, Symbol("line", [simple_line(PALETTE["road_other"], 0.7)]))
+        look.extras = {"categories": {str(v): label for v, label, _ in cats}}
+    return look
+
+
+def _road_nodes_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    return _LayerLook(single_symbol(marker_symbol(PALETTE["node"], 1.2, outline=PALETTE["node"], outline_width=0.1)),
+                      "Road nodes")
+
+
+def _route_symbol(color: Sequence[int], pen: str) -> Symbol:
+    """A route: a white halo, the line, and a blue circle at its start."""
+    start = marker_symbol(PALETTE["start"], 4.0, outline=(255, 255, 255, 255), outline_width=0.5)
+    return Symbol("line", [simple_line((255, 255, 255, 200), 1.9), simple_line(color, 1.2, pen),
+                           marker_line(start, "firstvertex")])
+
+
+def _routes_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    """Red routes; categorised by ``fire_aware`` or ``rank`` when they vary; ETA labels."""
+    best = _route_symbol(PALETTE["route"], "solid")
+    if "fire_aware" in cols and gdf["fire_aware"].dropna().nunique() > 1:
+        renderer = categorized("fire_aware", [
+            (True, "route avoiding the fire", _route_symbol(PALETTE["route"], "solid")),
+            (False, "route ignoring the fire", _route_symbol(PALETTE["route_static"], "dash"))], best)
+    elif "rank" in cols and gdf["rank"].dropna().nunique() > 1:
+        ranks = sorted(int(v) for v in gdf["rank"].dropna().unique())
+        cats = [(r, "best route" if r == ranks[0] else f"alternative {r}",
+                 _route_symbol(PALETTE["route"], "solid") if r == ranks[0] else
+                 Symbol("line", [simple_line(PALETTE["route_static"], 0.7, "dash")])) for r in ranks]
+        renderer = categorized("rank", cats, best)
+    else:
+        renderer = single_symbol(best)
+    look = _LayerLook(renderer, "Escape routes (red, start in blue, labelled with ETA)")
+    if ETA_LABEL_FIELD in cols:
+        look.labeling = simple_labeling(ETA_LABEL_FIELD, placement=2, color=(150, 0, 0, 255), size=9, bold=True,
+                                        show_all=True, priority=9)
+        look.label_field = ETA_LABEL_FIELD
+    return look
+
+
+def _shelters_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    look = _LayerLook(single_symbol(marker_symbol(PALETTE["shelter"], 4.5, outline=(40, 40, 40, 255),
+                                                  outline_width=0.5)), "Shelters (yellow)")
+    name_col = next((c for c in ("name", "shelter_name", "shelter_id") if c in cols), None)
+    if name_col:
+        look.labeling = simple_labeling(name_col, placement=0, color=(60, 50, 0, 255), size=8, show_all=True,
+                                        priority=8)
+        look.label_field = name_col
+    return look
+
+
+def _trigger_categories(gdf: Any, tri: Symbol) -> list[tuple[Any, str, Symbol]]:
+    """One category per ``status`` value; the known ones in their own symbols."""
+    look = {"leave before": ("leave before (trigger)", tri),
+            "no safe departure": ("no safe departure", marker_symbol((150, 0, 0, 255), 3.0, "cross2",
+                                                                    outline=(150, 0, 0, 255), outline_width=0.6)),
+            "not threatened": ("not threatened", marker_symbol((170, 170, 170, 160), 1.2, outline=(120, 120, 120, 160),
+                                                              outline_width=0.1))}
+    values = sorted({str(v) for v in gdf["status"].dropna().unique()})
+    return [(v, *look.get(v, (v, marker_symbol((200, 80, 200, 255), 2.0)))) for v in values]
+
+
+def _trigger_points_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    """Orange triangles, categorised by ``status`` when present, labelled with the leave-by time."""
+    tcol = next((c for c in ("leave_by", "latest_departure", "latest_safe_departure") if c in cols), None)
+    tri = marker_symbol(PALETTE["trigger"], 3.5, "triangle", outline=(60, 30, 0, 255))
+    by_status = "status" in cols and len(gdf) > 0
+    renderer = categorized("status", _trigger_categories(gdf, tri), tri) if by_status else single_symbol(tri)
+    look = _LayerLook(renderer, "Trigger points (leave by)")
+    if tcol and by_status:
+        look.labeling = simple_labeling(
+            f"CASE WHEN \"status\" = 'leave before' THEN 'leave by ' || format_date(\"{tcol}\", 'HH:mm') || ' UTC' END",
+            is_expression=True, placement=0, color=(120, 60, 0, 255), size=7, priority=2)
+    elif tcol:
+        look.labeling = simple_labeling(f"'leave by ' || format_date(\"{tcol}\", 'HH:mm') || ' UTC'",
+                                        is_expression=True, placement=0, color=(120, 60, 0, 255), size=8)
+    look.label_field = tcol
+    return look
+
+
+def _evacuees_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    look = _LayerLook(single_symbol(marker_symbol(PALETTE["start"], 4.0, outline=(255, 255, 255, 255),
+                                                  outline_width=0.5)), "People to evacuate (start points, blue)")
+    name_col = next((c for c in ("name", "start_id") if c in cols), None)
+    if name_col:
+        expr = f'"{name_col}"' + (" || ' (' || \"status\" || ')'" if "status" in cols else "")
+        look.labeling = simple_labeling(expr, is_expression=True, placement=0, color=(10, 50, 160, 255), size=8)
+        look.label_field = name_col
+    return look
+
+
+@dataclass(frozen=True)
+class _LayerSpec:
+    """A geofire layer's style: the geometry kind it has when empty, and its builder."""
+
+    empty_kind: str  # fill | line | marker
+    build: Callable[[Any, set[str], str], _LayerLook]  # (gdf, its columns, geometry kind) -> look
+
+
+_LAYER_STYLES: dict[str, _LayerSpec] = {
+    "active_fire": _LayerSpec("fill", _active_fire_look),
+    "burned_area": _LayerSpec("fill", _burned_area_look),
+    "smoke": _LayerSpec("fill", _smoke_look),
+    "fire_source": _LayerSpec("marker", _fire_source_look),
+    "plume": _LayerSpec("line", _plume_look),
+    "fire_isochrones": _LayerSpec("fill", _isochrones_look),
+    "road_edges": _LayerSpec("line", _road_edges_look),
+    "road_nodes": _LayerSpec("marker", _road_nodes_look),
+    "routes": _LayerSpec("line", _routes_look),
+    "shelters": _LayerSpec("marker", _shelters_look),
+    "trigger_points": _LayerSpec("marker", _trigger_points_look),
+    "evacuees": _LayerSpec("marker", _evacuees_look),
+}
+
+
+def vector_style(layer: str, gdf: Any) -> Style:
+    """The default style of a geofire vector layer.
+
+    Field names, values and geometry type decide categories, classes, labels and temporal
+    fields; layers geofire does not know get a plain magenta symbol.
+
+    Parameters
+    ----------
+    layer : str
+        The layer name (``active_fire``, ``road_edges``, ``routes``, ...).
+    gdf : GeoDataFrame
+        The layer's features (may be empty).
+
+    Returns
+    -------
+    Style
+        The QML document and what it promises (renderer type, description, temporal and
+        label fields, and the classes or categories it drew).
+    """
+    spec = _LAYER_STYLES.get(layer)
+    kind = _geometry_kind(gdf) if len(gdf) else (spec.empty_kind if spec else "fill")
+    if spec is None:
+        look = _LayerLook(single_symbol(_generic_symbol(kind, (200, 80, 200, 200))), layer)
+    else:
+        look = spec.build(gdf, set(gdf.columns), kind)
     children: list[ET.Element] = []
-    if temporal is not None:
-        children.append(temporal)
-    children.append(renderer)
-    if labeling is not None:
-        children.append(labeling)
+    if look.temporal_field is not None:
+        children.append(temporal_element(look.temporal_field, accumulate=True))
+    children.append(look.renderer)
+    if look.labeling is not None:
+        children.append(look.labeling)
     children += [_simple("blendMode", "0"), _simple("featureBlendMode", "0"), _simple("layerOpacity", "1"),
                  _simple("layerGeometryType", {"fill": "2", "line": "1", "marker": "0"}[kind])]
-    return Style(qml_document(children, labels=labeling is not None), renderer.get("type", ""), desc, tfield,
-                 lfield, extras)
+    return Style(qml_document(children, labels=look.labeling is not None), look.renderer.get("type", ""),
+                 look.description, look.temporal_field, look.label_field, look.extras)
 
 
 # ---- rasters --------------------------------------------------------------------------------
@@ -545,6 +898,25 @@ def _pipe(renderer: ET.Element) -> ET.Element:
 
 def pseudocolor(stops: Sequence[tuple[float, Sequence[int], str]], *, band: int = 1, opacity: float = 1.0,
                 discrete: bool = False) -> ET.Element:
+    """A single-band pseudocolour raster renderer.
+
+    Parameters
+    ----------
+    stops : sequence of (float, sequence of int, str)
+        Colour-ramp stops, ascending: value (in the raster's unit), colour (R, G, B[, A])
+        0-255 and legend label.
+    band : int, optional
+        The band (1-based).
+    opacity : float, optional
+        Layer opacity, 0 to 1.
+    discrete : bool, optional
+        A discrete ramp (else interpolated).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The ``<rasterrenderer type="singlebandpseudocolor">`` element.
+    """
     lo, hi = stops[0][0], stops[-1][0]
     r = ET.Element("rasterrenderer", {"type": "singlebandpseudocolor", "band": str(band), "opacity": f"{opacity:g}",
                                       "alphaBand": "-1", "classificationMin": f"{lo:g}", "classificationMax": f"{hi:g}",
@@ -561,6 +933,20 @@ def pseudocolor(stops: Sequence[tuple[float, Sequence[int], str]], *, band: int 
 
 
 def paletted(entries: Sequence[tuple[int, Sequence[int], str]], *, band: int = 1) -> ET.Element:
+    """A paletted (unique values) raster renderer.
+
+    Parameters
+    ----------
+    entries : sequence of (int, sequence of int, str)
+        Per class: pixel value, colour (R, G, B[, A]) 0-255 and legend label.
+    band : int, optional
+        The band (1-based).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The ``<rasterrenderer type="paletted">`` element.
+    """
     r = ET.Element("rasterrenderer", {"type": "paletted", "band": str(band), "opacity": "1", "alphaBand": "-1",
                                       "nodataColor": ""})
     ET.SubElement(r, "rasterTransparency")
@@ -573,6 +959,20 @@ def paletted(entries: Sequence[tuple[int, Sequence[int], str]], *, band: int = 1
 
 
 def multiband(red: int, green: int, blue: int, lo: float, hi: float) -> ET.Element:
+    """A multiband colour raster renderer, every band stretched from ``lo`` to ``hi``.
+
+    Parameters
+    ----------
+    red, green, blue : int
+        The bands (1-based) shown in red, green and blue.
+    lo, hi : float
+        The stretch (in the bands' unit, e.g. reflectance).
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The ``<rasterrenderer type="multibandcolor">`` element.
+    """
     r = ET.Element("rasterrenderer", {"type": "multibandcolor", "redBand": str(red), "greenBand": str(green),
                                       "blueBand": str(blue), "opacity": "1", "alphaBand": "-1", "nodataColor": ""})
     ET.SubElement(r, "rasterTransparency")
@@ -594,61 +994,105 @@ _MASKS = {
 }
 
 
+def _true_colour(names: list[str]) -> tuple[ET.Element, str]:
+    rend = multiband(names.index("B04") + 1, names.index("B03") + 1, names.index("B02") + 1, 0.0, 0.3)
+    return rend, "Sentinel-2 true colour (B04, B03, B02)"
+
+
+def _arrival_ramp(hi: float) -> tuple[ET.Element, str]:
+    top = max(hi, 1.0)
+    stops = [(top * i / (len(YLORRD) - 1), YLORRD[i], f"{top * i / (len(YLORRD) - 1):.0f} min")
+             for i in range(len(YLORRD))]
+    return pseudocolor(stops, opacity=0.8), "Fire arrival (minutes since reference time)"
+
+
+def _agreement_ramp(hi: float) -> tuple[ET.Element, str]:
+    top = max(int(round(hi)), 1)
+    n = len(YLORRD)
+    votes: list[tuple[float, Sequence[int], str]] = [
+        (float(v), YLORRD[min(n - 1, (top - v) * (n - 1) // max(top - 1, 1))] + ((0,) if v == 0 else (255,)),
+         f"{v} detector{'s' if v != 1 else ''}") for v in range(0, top + 1)]
+    return pseudocolor(votes, discrete=False), "Active fire: detectors agreeing"
+
+
+def _index_ramp(stem: str) -> tuple[ET.Element, str]:
+    stops = [(-1.0 + 2.0 * i / (len(RDYLGN) - 1), RDYLGN[i], f"{-1.0 + 2.0 * i / (len(RDYLGN) - 1):.1f}")
+             for i in range(len(RDYLGN))]
+    return pseudocolor(stops), stem.upper()
+
+
+def _mask_palette(stem: str) -> tuple[ET.Element, str]:
+    base = next((k for k in _MASKS if stem.startswith(k)), stem)
+    col, label = _MASKS.get(base, ((200, 80, 200, 255), stem))
+    suffix = stem[len(base):].strip("_")
+    desc = f"{label.capitalize()} mask" + (f" ({suffix})" if suffix else "")
+    return paletted([(0, (0, 0, 0, 0), "none"), (1, col, label)]), desc
+
+
+def _viridis_ramp(stem: str, lo: float, hi: float) -> tuple[ET.Element, str]:
+    viridis = [(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)]
+    stops = [(lo + (hi - lo) * i / 4, viridis[i], f"{lo + (hi - lo) * i / 4:.3g}") for i in range(5)]
+    return pseudocolor(stops), stem.upper() if len(stem) <= 6 else stem
+
+
+def _gray(stem: str, lo: float, hi: float) -> tuple[ET.Element, str]:
+    rend = ET.Element("rasterrenderer", {"type": "singlebandgray", "grayBand": "1", "opacity": "1",
+                                         "alphaBand": "-1", "gradient": "BlackToWhite", "nodataColor": ""})
+    ET.SubElement(rend, "rasterTransparency")
+    rend.append(_min_max_origin())
+    ce = ET.SubElement(rend, "contrastEnhancement")
+    ET.SubElement(ce, "minValue").text = f"{lo:g}"
+    ET.SubElement(ce, "maxValue").text = f"{hi:g}"
+    ET.SubElement(ce, "algorithm").text = "StretchToMinimumMaximum"
+    return rend, stem
+
+
 def raster_style(stem: str, *, dtype: str, vmin: float | None, vmax: float | None,
                  band_names: Sequence[str] = (), count: int = 1) -> Style:
-    """Default QML for raster product ``stem`` (file stem in ``rasters/``); ``vmin``/``vmax``
-    are the data range (used for ramps of unknown products)."""
+    """The default QML of a raster product.
+
+    Parameters
+    ----------
+    stem : str
+        The product's file stem in ``rasters/`` (``fire_arrival``, ``ndvi``, ``active_fire``, ...).
+    dtype : str
+        The raster's data type (numpy name, e.g. ``uint8``, ``float32``).
+    vmin, vmax : float or None
+        The data range (ramps of unknown products span it); None or non-finite: 0 and 1.
+    band_names : sequence of str, optional
+        Band descriptions; B04, B03 and B02 among three or more bands make a true-colour style.
+    count : int, optional
+        Number of bands.
+
+    Returns
+    -------
+    Style
+        The QML document, the renderer type and a description.
+    """
     lo = 0.0 if vmin is None or not math.isfinite(vmin) else float(vmin)
     hi = 1.0 if vmax is None or not math.isfinite(vmax) or vmax <= lo else float(vmax)
     names = [n.upper() for n in band_names]
     if count >= 3 and all(b in names for b in ("B04", "B03", "B02")):
-        rend = multiband(names.index("B04") + 1, names.index("B03") + 1, names.index("B02") + 1, 0.0, 0.3)
-        desc = "Sentinel-2 true colour (B04, B03, B02)"
+        rend, desc = _true_colour(names)
     elif stem.startswith("fire_arrival"):
-        top = max(hi, 1.0)
-        stops = [(top * i / (len(YLORRD) - 1), YLORRD[i], f"{top * i / (len(YLORRD) - 1):.0f} min")
-                 for i in range(len(YLORRD))]
-        rend = pseudocolor(stops, opacity=0.8)
-        desc = "Fire arrival (minutes since reference time)"
+        rend, desc = _arrival_ramp(hi)
     elif stem.startswith("burn_probability"):
         rend = pseudocolor([(0.0, (255, 255, 178, 0), "0"), (0.5, (253, 141, 60, 200), "0.5"),
                             (1.0, (189, 0, 38, 255), "1")], opacity=0.85)
         desc = "Burn probability"
     elif stem == "active_fire_agreement":
-        top = max(int(round(hi)), 1)
-        votes: list[tuple[float, Sequence[int], str]] = [
-            (float(v), YLORRD[min(len(YLORRD) - 1, (top - v) * (len(YLORRD) - 1) // max(top - 1, 1))] + ((0,) if v == 0 else (255,)),
-             f"{v} detector{'s' if v != 1 else ''}") for v in range(0, top + 1)]
-        rend = pseudocolor(votes, discrete=False)
-        desc = "Active fire: detectors agreeing"
+        rend, desc = _agreement_ramp(hi)
     elif stem in ("ndvi", "uav_ndvi", "nbr", "nbr2", "dnbr") or stem.endswith("ndvi"):
-        stops = [(-1.0 + 2.0 * i / (len(RDYLGN) - 1), RDYLGN[i], f"{-1.0 + 2.0 * i / (len(RDYLGN) - 1):.1f}")
-                 for i in range(len(RDYLGN))]
-        rend = pseudocolor(stops)
-        desc = stem.upper()
+        rend, desc = _index_ramp(stem)
     elif stem == "road_probability":
-        rend = pseudocolor([(0.0, (0, 0, 0, 0), "0"), (0.5, (120, 200, 120, 160), "0.5"), (1.0, (26, 170, 50, 255), "1")])
+        rend = pseudocolor([(0.0, (0, 0, 0, 0), "0"), (0.5, (120, 200, 120, 160), "0.5"),
+                            (1.0, (26, 170, 50, 255), "1")])
         desc = "Road probability"
     elif stem in _MASKS or (dtype == "uint8" and hi <= 1):
-        base = next((k for k in _MASKS if stem.startswith(k)), stem)
-        col, label = _MASKS.get(base, ((200, 80, 200, 255), stem))
-        rend = paletted([(0, (0, 0, 0, 0), "none"), (1, col, label)])
-        suffix = stem[len(base):].strip("_")
-        desc = f"{label.capitalize()} mask" + (f" ({suffix})" if suffix else "")
+        rend, desc = _mask_palette(stem)
     elif dtype.startswith("float"):
-        viridis = [(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)]
-        stops = [(lo + (hi - lo) * i / 4, viridis[i], f"{lo + (hi - lo) * i / 4:.3g}") for i in range(5)]
-        rend = pseudocolor(stops)
-        desc = stem.upper() if len(stem) <= 6 else stem
+        rend, desc = _viridis_ramp(stem, lo, hi)
     else:
-        rend = ET.Element("rasterrenderer", {"type": "singlebandgray", "grayBand": "1", "opacity": "1",
-                                             "alphaBand": "-1", "gradient": "BlackToWhite", "nodataColor": ""})
-        ET.SubElement(rend, "rasterTransparency")
-        rend.append(_min_max_origin())
-        ce = ET.SubElement(rend, "contrastEnhancement")
-        ET.SubElement(ce, "minValue").text = f"{lo:g}"
-        ET.SubElement(ce, "maxValue").text = f"{hi:g}"
-        ET.SubElement(ce, "algorithm").text = "StretchToMinimumMaximum"
-        desc = stem
+        rend, desc = _gray(stem, lo, hi)
     qml = qml_document([_pipe(rend), _simple("blendMode", "0")])
     return Style(qml, rend.get("type", ""), desc)
