@@ -85,7 +85,8 @@ def _unsettled(path: Path, settle_s: float, now: float) -> str | None:
 
 def _classify(entry: Path, settle_s: float, now: float, source: str) -> Scene | PendingScene | None:
     if is_partial_name(entry.name):
-        return PendingScene(entry, "partial name (still being written)", source) if not entry.name.startswith(".") else None
+        return (PendingScene(entry, "partial name (still being written)", source)
+                if not entry.name.startswith(".") else None)
     name = entry.name
     if entry.is_dir() and name.upper().endswith(".SAFE"):
         kind = "safe"

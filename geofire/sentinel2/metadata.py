@@ -152,7 +152,8 @@ def parse_product_metadata(path: Path | str, data: bytes | None = None) -> Produ
     root = _read_xml(path, data)
     info = ProductInfo()
     level = _find_text(root, "PROCESSING_LEVEL") or ""
-    info.level = "L2A" if "2A" in level or "Level-2A" in root.tag else ("L1C" if level or "Level-1C" in root.tag else "")
+    info.level = ("L2A" if "2A" in level or "Level-2A" in root.tag
+                  else ("L1C" if level or "Level-1C" in root.tag else ""))
     info.product_id = (_find_text(root, "PRODUCT_URI") or "").removesuffix(".SAFE")
     info.baseline = _find_text(root, "PROCESSING_BASELINE") or ""
     start = _find_text(root, "PRODUCT_START_TIME") or _find_text(root, "DATATAKE_SENSING_START")

@@ -228,7 +228,8 @@ def _open_safe_zip(zpath: Path) -> SceneSource:
             names = zf.namelist()
             mtd = next((n for n in names if re.search(r"(^|/)MTD_MSIL(1C|2A)\.xml$", n)), None)
             if mtd is None:
-                raise InputDataError(f"{zpath}: the zip holds no MTD_MSIL1C.xml/MTD_MSIL2A.xml; not a Sentinel-2 product")
+                raise InputDataError(f"{zpath}: the zip holds no MTD_MSIL1C.xml/MTD_MSIL2A.xml; "
+                                     "not a Sentinel-2 product")
             info = parse_product_metadata(f"{zpath}!{mtd}", zf.read(mtd))
     except zipfile.BadZipFile as exc:
         raise InputDataError(f"{zpath}: not a valid zip file ({exc})") from exc
@@ -458,6 +459,7 @@ def _stac_tile(props: dict[str, Any], item_id: str) -> str:
     if "s2:mgrs_tile" in props:
         return "T" + str(props["s2:mgrs_tile"]).lstrip("T")
     if "mgrs:utm_zone" in props:
-        return f"T{int(props['mgrs:utm_zone']):02d}{props.get('mgrs:latitude_band', '')}{props.get('mgrs:grid_square', '')}"
+        return (f"T{int(props['mgrs:utm_zone']):02d}"
+                f"{props.get('mgrs:latitude_band', '')}{props.get('mgrs:grid_square', '')}")
     m = re.search(r"(\d{2}[A-Z]{3})", item_id)
     return "T" + m.group(1) if m else ""

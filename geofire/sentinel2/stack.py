@@ -87,7 +87,8 @@ def read_band(ref: BandRef, grid: GeoGrid, *, resampling: Resampling = Resamplin
     try:
         with rasterio.Env(GDAL_PAM_ENABLED="NO"), open_raster(ref.path, sharing=False) as ds:
             if ds.crs is None:
-                raise InputDataError(f"{ref.path}: the band file has no CRS/georeferencing; cannot place it on the grid")
+                raise InputDataError(f"{ref.path}: the band file has no CRS/georeferencing; "
+                                     "cannot place it on the grid")
             nodata = ref.nodata if ref.nodata is not None else ds.nodata
             reproject(
                 rasterio.band(ds, ref.index), dst,

@@ -71,7 +71,8 @@ class FuelConfig(Section):
                                                   "in docs/fire-spread.md)")
     from_ndvi: bool = Field(False, description="Fuel from NDVI classes (the satellite step's ndvi raster)")
     ndvi_classes: list[tuple[float, str]] | None = Field(
-        None, description="[[lower_ndvi, fuel], ...] ascending (default: <0.1 NB9, 0.1 GR2, 0.3 GS2, 0.5 SH5, 0.65 TU5)")
+        None, description="[[lower_ndvi, fuel], ...] ascending "
+                          "(default: <0.1 NB9, 0.1 GR2, 0.3 GS2, 0.5 SH5, 0.65 TU5)")
     roads_burn: bool = Field(True, description="False: road cells (road_mask from the roads step) do not burn")
 
 
@@ -116,7 +117,8 @@ class EnsembleConfig(Section):
     wind_direction_sd_deg: float = Field(15.0, ge=0, description="SD of the wind direction offset, deg")
     adjustment_sigma: float = Field(0.2, ge=0, description="Sigma of ln(spread adjustment factor)")
     probability_hours: list[float] = Field(default_factory=lambda: [1.0, 3.0, 6.0],
-                                           description="Write burn_probability_<H>h for these hours after reference_time")
+                                           description="Write burn_probability_<H>h for these hours "
+                                                       "after reference_time")
     bin_min: float = Field(5.0, gt=0, description="Time resolution of the running aggregates, minutes")
     max_bins: int = Field(288, ge=1, le=10000, description="At most this many bins (coarser bins for long "
                           "horizons): memory = 2 x (max_bins + 1) bytes per cell")
@@ -137,11 +139,13 @@ class CalibrationConfig(Section):
 class CAConfig(Section):
     """Parameters of the paper's cellular automaton (model: ca)."""
 
-    spread_probability: float = Field(0.6, ge=0, le=1, description="Probability of spreading to a candidate cell per step")
+    spread_probability: float = Field(0.6, ge=0, le=1,
+                                      description="Probability of spreading to a candidate cell per step")
     step_s: float = Field(60.0, gt=0, description="Duration of one step, seconds")
     rotation_std_deg: float = Field(10.0, ge=0, description="SD of the random wind rotation per step, deg")
     drift_factor: float = Field(0.1, ge=0, description="Source drift = factor x wind speed (Cruz & Alexander 2019)")
-    initial_radius_m: float | None = Field(None, ge=0, description="Initial fire radius (default: from the ignition area)")
+    initial_radius_m: float | None = Field(None, ge=0,
+                                           description="Initial fire radius (default: from the ignition area)")
     radius_growth_cells: float = Field(1.0, ge=0, description="Fire radius growth per step, cells")
     seed: int = Field(0, ge=0, description="Random seed")
 

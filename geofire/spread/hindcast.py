@@ -139,7 +139,8 @@ def firms_hindcast(hotspots, grid: GeoGrid, *, start: datetime, calib_end: datet
         area_p50_km2=float((np.isfinite(p50) & (p50 <= t_end)).sum() * cell_km2),
         area_baseline_km2=float(observed.sum() * cell_km2),
         details={"n_ignition": int((ign & inside).sum()), "n_calibration": int((cal & inside).sum()),
-                 "near": near_scores, "scanned": calib.scanned, "members": spec.members, "p50": p50, "observed": observed},
+                 "near": near_scores, "scanned": calib.scanned, "members": spec.members, "p50": p50,
+                 "observed": observed},
     )
     log.info("FIRMS hindcast: %d later hotspots, P50 hit %.2f vs no-growth %.2f", n, res.hit_fraction_p50,
              res.hit_fraction_baseline)

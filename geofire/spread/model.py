@@ -90,7 +90,8 @@ class WindSeries:
             raise ConfigError(f"wind height must be '10m', '20ft' or 'midflame', got {self.height!r}")
 
     @classmethod
-    def constant(cls, from_deg: float, speed_mps: float, *, height: str = "10m", waf: float | None = None) -> WindSeries:
+    def constant(cls, from_deg: float, speed_mps: float, *, height: str = "10m",
+                 waf: float | None = None) -> WindSeries:
         """A wind that does not change in time.
 
         Parameters
@@ -233,7 +234,8 @@ def head_fire_field(inp: SpreadInputs, wind_from_deg: float, speed_mps: float,
         else:
             tan_s = inp.tan_slope[rs][m]
             up = inp.upslope_deg[rs][m] if inp.upslope_deg is not None else np.zeros(tan_s.shape)
-            r, d, ue = sf.head_spread(np.full(tan_s.shape, u), tan_slope=tan_s, wind_towards_deg=np.full(tan_s.shape, wind_to),
+            r, d, ue = sf.head_spread(np.full(tan_s.shape, u), tan_slope=tan_s,
+                                      wind_towards_deg=np.full(tan_s.shape, wind_to),
                                       upslope_deg=up, wind_limit=inp.wind_limit)
         ros[m] = np.asarray(r) * 0.3048  # ft/min -> m/min
         head[m] = d
@@ -253,7 +255,8 @@ def _surface_fire_cached(code: int, moisture: FuelMoisture):
     return _SF_CACHE[key]
 
 
-def build_slowness(inp: SpreadInputs, wind: WindSeries, *, block_rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def build_slowness(inp: SpreadInputs, wind: WindSeries, *,
+                   block_rows: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Slowness ``(P, 3, H, W)`` float32 and period start times (P,) for the solver, computed
     in row blocks of about a million cells to bound the temporary memory.
 

@@ -56,8 +56,9 @@ def write_isochrones(path: str | os.PathLike[str], gdf, *, layer: str = "fire_is
     return dst
 
 
-def quicklook_frames(arrival_min: np.ndarray, grid: GeoGrid, times_min: Sequence[float], out_dir: str | os.PathLike[str],
-                     reference_time: datetime, *, synthetic: bool = False, prefix: str = "fire_spread",
+def quicklook_frames(arrival_min: np.ndarray, grid: GeoGrid, times_min: Sequence[float],
+                     out_dir: str | os.PathLike[str], reference_time: datetime, *, synthetic: bool = False,
+                     prefix: str = "fire_spread",
                      background: np.ndarray | None = None, max_pixels: int = 1200) -> tuple[list[Path], Path | None]:
     """PNG frames (burned by t in red, burning front in orange) and an animated GIF; rasters
     larger than ``max_pixels`` are subsampled for display."""

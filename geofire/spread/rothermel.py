@@ -244,7 +244,8 @@ def surface_fire(fuel: FuelModel | str | int, moisture: FuelMoisture | None = No
         r = min(1.0, mf / mxi) if mxi > 0 else 1.0
         eta_m = 1.0 - 2.59 * r + 5.11 * r**2 - 3.52 * r**3
         ir += wn * fm.heat_btu_lb * eta_m * eta_s
-        heat_sink += fi * sum(f * math.exp(-138.0 / s) * (250.0 + 1116.0 * mo) for f, (_, s, mo) in zip(fij, cat, strict=False))
+        heat_sink += fi * sum(f * math.exp(-138.0 / s) * (250.0 + 1116.0 * mo)
+                              for f, (_, s, mo) in zip(fij, cat, strict=False))
     ir *= gamma
     xi = math.exp((0.792 + 0.681 * sigma**0.5) * (beta + 0.1)) / (192.0 + 0.2595 * sigma)
     ros0 = ir * xi / (rho_b * heat_sink) if heat_sink > 0 else 0.0
