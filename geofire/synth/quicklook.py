@@ -33,7 +33,8 @@ def write_quicklook(path: Path, s2: Any, world: S.World, *, aoi_utm: Any, seed: 
         for w in world.roads:
             c = np.asarray(w.coords)
             col, lw = styles.get(w.highway, ("#ffffff", 1.0))
-            ax.plot((c[:, 0] + x0) / 1e3, (c[:, 1] + y0) / 1e3, color=col, lw=lw, ls=":" if w.highway == "track" else "-")
+            ax.plot((c[:, 0] + x0) / 1e3, (c[:, 1] + y0) / 1e3, color=col, lw=lw,
+                    ls=":" if w.highway == "track" else "-")
         ax.plot(*(np.asarray(aoi_utm.exterior.coords) / 1e3).T, color="#00e5ff", lw=1.2, label="AOI")
         u0, v0, sz = S.UAV_U0 + x0, S.UAV_V0 + y0, S.UAV_SIZE
         ax.plot(np.array([u0, u0 + sz, u0 + sz, u0, u0]) / 1e3, np.array([v0, v0, v0 + sz, v0 + sz, v0]) / 1e3,
@@ -53,7 +54,8 @@ def write_quicklook(path: Path, s2: Any, world: S.World, *, aoi_utm: Any, seed: 
     axes[0].set_ylabel("northing km")
     ax = axes[1]
     wx, wy = (S.WIND_FROM_DEG + 180) % 360, 0
-    ax.annotate("", xy=(ext[0] + 0.7 + 0.5 * math.sin(math.radians(wx)), ext[2] + 0.7 + 0.5 * math.cos(math.radians(wx))),
+    ax.annotate("", xy=(ext[0] + 0.7 + 0.5 * math.sin(math.radians(wx)),
+                        ext[2] + 0.7 + 0.5 * math.cos(math.radians(wx))),
                 xytext=(ext[0] + 0.7, ext[2] + 0.7), arrowprops={"arrowstyle": "->", "color": "white", "lw": 2})
     ax.text(ext[0] + 0.25, ext[2] + 0.25, f"wind from {S.WIND_FROM_DEG:.0f}\u00b0, {S.WIND_SPEED_MPS} m/s",
             color="white", fontsize=8)

@@ -344,8 +344,10 @@ def _product_xml(*, level: str, baseline: str, t: datetime, gen: datetime, code:
                  "          <WVP_QUANTIFICATION_VALUE unit=\"cm\">1000.0</WVP_QUANTIFICATION_VALUE>\n"
                  "        </QUANTIFICATION_VALUES_LIST>\n")
         scl_legend = "".join(
-            f"        <Scene_Classification_ID>\n          <SCENE_CLASSIFICATION_TEXT>SC_{v}</SCENE_CLASSIFICATION_TEXT>\n"
-            f"          <SCENE_CLASSIFICATION_INDEX>{k}</SCENE_CLASSIFICATION_INDEX>\n        </Scene_Classification_ID>\n"
+            f"        <Scene_Classification_ID>\n"
+            f"          <SCENE_CLASSIFICATION_TEXT>SC_{v}</SCENE_CLASSIFICATION_TEXT>\n"
+            f"          <SCENE_CLASSIFICATION_INDEX>{k}</SCENE_CLASSIFICATION_INDEX>\n"
+            f"        </Scene_Classification_ID>\n"
             for k, v in _SCL_TEXT.items())
         scl_list = f"      <Scene_Classification_List>\n{scl_legend}      </Scene_Classification_List>\n"
     else:
@@ -362,8 +364,11 @@ def _product_xml(*, level: str, baseline: str, t: datetime, gen: datetime, code:
     spectral = "".join(
         f"          <Spectral_Information bandId=\"{i}\" physicalBand=\"{b.physical}\">\n"
         f"            <RESOLUTION>{b.resolution_m}</RESOLUTION>\n"
-        f"            <Wavelength>\n              <CENTRAL unit=\"nm\">{b.wavelength_nm}</CENTRAL>\n            </Wavelength>\n"
+        f"            <Wavelength>\n"
+        f"              <CENTRAL unit=\"nm\">{b.wavelength_nm}</CENTRAL>\n"
+        f"            </Wavelength>\n"
         f"          </Spectral_Information>\n" for i, b in enumerate(BANDS))
+    datastrip_id = f"{code}_OPER_MSI_{level}_{ds_id}_N{baseline}"
     return f"""<?xml version="1.0" encoding="UTF-8" standalone="no"?>
 <n1:{root_tag} xmlns:n1="{ns}" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance">
   <n1:General_Info>
@@ -390,7 +395,7 @@ def _product_xml(*, level: str, baseline: str, t: datetime, gen: datetime, code:
       </Query_Options>
       <Product_Organisation>
         <Granule_List>
-          <Granule datastripIdentifier="{code}_OPER_MSI_{level}_{ds_id}_N{baseline}" granuleIdentifier="{granule_id}" imageFormat="JPEG2000">
+          <Granule datastripIdentifier="{datastrip_id}" granuleIdentifier="{granule_id}" imageFormat="JPEG2000">
 {files}
           </Granule>
         </Granule_List>
@@ -462,10 +467,11 @@ def _tile_xml(*, level: str, tile: str, t: datetime, code: str, ds_id: str, gen:
         f"      <Geoposition resolution=\"{r}\">\n        <ULX>{_num(t10.c)}</ULX>\n        <ULY>{_num(t10.f)}</ULY>\n"
         f"        <XDIM>{r}</XDIM>\n        <YDIM>-{r}</YDIM>\n      </Geoposition>\n" for r in (10, 20, 60))
     sensing = t + timedelta(minutes=8, seconds=27)  # tile sensing is later than datatake start
+    tile_id = f"{code}_OPER_MSI_{level}_TL_{ds_id[3:]}_A{_absolute_orbit(code, t):06d}_{tile}_N{baseline}"
     return f"""<?xml version="1.0" encoding="UTF-8" standalone="no"?>
 <n1:{root_tag} xmlns:n1="{ns}" xmlns:xsi="http://www.w3.org/2001/XMLSchema-instance">
   <n1:General_Info>
-    <TILE_ID metadataLevel="Brief">{code}_OPER_MSI_{level}_TL_{ds_id[3:]}_A{_absolute_orbit(code, t):06d}_{tile}_N{baseline}</TILE_ID>
+    <TILE_ID metadataLevel="Brief">{tile_id}</TILE_ID>
     <DATASTRIP_ID metadataLevel="Standard">{code}_OPER_MSI_{level}_{ds_id}_N{baseline}</DATASTRIP_ID>
     <DOWNLINK_PRIORITY metadataLevel="Standard">NOMINAL</DOWNLINK_PRIORITY>
     <SENSING_TIME metadataLevel="Standard">{_iso(sensing)}</SENSING_TIME>
@@ -525,11 +531,13 @@ def _manifest(root: Path, name: str, level: str) -> str:
         md5 = hashlib.md5(p.read_bytes()).hexdigest()
         oid = rel.replace("/", "_").replace(".", "_")
         items.append(
-            f"    <dataObject ID=\"{escape(oid)}\">\n      <byteStream mimeType=\"application/octet-stream\" size=\"{p.stat().st_size}\">\n"
+            f"    <dataObject ID=\"{escape(oid)}\">\n"
+            f"      <byteStream mimeType=\"application/octet-stream\" size=\"{p.stat().st_size}\">\n"
             f"        <fileLocation locatorType=\"URL\" href=\"./{escape(rel)}\"/>\n"
             f"        <checksum checksumName=\"MD5\">{md5}</checksum>\n      </byteStream>\n    </dataObject>\n")
+    version = f"esa/safe/sentinel/1.1/sentinel-2/msi/archive_l{level[1:].lower()}_user_product"
     return f"""<?xml version="1.0" encoding="UTF-8"?>
-<xfdu:XFDU xmlns:xfdu="urn:ccsds:schema:xfdu:1" version="esa/safe/sentinel/1.1/sentinel-2/msi/archive_l{level[1:].lower()}_user_product">
+<xfdu:XFDU xmlns:xfdu="urn:ccsds:schema:xfdu:1" version="{version}">
   <informationPackageMap>
     <xfdu:contentUnit unitType="Product_Level-{level[1:]}" textInfo="{name[:-5]}"/>
   </informationPackageMap>

@@ -222,7 +222,8 @@ def render(world: S.World, sun_az: float, sun_el: float,
     paved_u, track_u = union_all(road_buf_paved), union_all(road_buf_track)
     m_paved = _raster([(_map_geom(paved_u), 1)], grid).astype(bool)
     m_track = _raster([(_map_geom(track_u), 1)], grid).astype(bool) & ~m_paved
-    concrete = [(_map_geom(LineString(w.coords).buffer(w.width_m / 2)), 1) for w in world.roads if w.surface == "concrete"]
+    concrete = [(_map_geom(LineString(w.coords).buffer(w.width_m / 2)), 1)
+                for w in world.roads if w.surface == "concrete"]
     m_concrete = _raster(concrete, grid).astype(bool) & m_paved
     _paint(img, m_paved, _RGBN["asphalt"], 1 + 0.06 * fine)
     _paint(img, m_concrete, _RGBN["concrete"], 1 + 0.05 * fine)

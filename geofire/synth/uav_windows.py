@@ -195,7 +195,8 @@ class UAVWindows:
             t = time.time()
             vil = self.village_every > 0 and i % self.village_every == self.village_every - 1
             img, m = uav_window(seed, u0, v0, self.size, bands=self.bands, streets=self.streets, village=vil)
-            log.info("UAV window seed %d (%.0f, %.0f): %.1f %% road, %.1f s", seed, u0, v0, 100 * m.mean(), time.time() - t)
+            log.info("UAV window seed %d (%.0f, %.0f): %.1f %% road, %.1f s", seed, u0, v0, 100 * m.mean(),
+                     time.time() - t)
             out.append(_Item(img.astype(np.float32), m.astype(np.uint8)))
         return out
 

@@ -229,8 +229,8 @@ def shelters(roads: list[Way]) -> list[dict[str, Any]]:
     vb = by["North-west valley road"].coords
     t, s, _ = VILLAGES["Village B"]
     return [
-        {"name": "Village B square", "kind": "village square", "uv": _nearest_vertex(by["North-west valley road"], *tsp(t, s)),
-         "capacity": 400},
+        {"name": "Village B square", "kind": "village square",
+         "uv": _nearest_vertex(by["North-west valley road"], *tsp(t, s)), "capacity": 400},
         {"name": "Reservoir dam", "kind": "dam crest", "uv": by["Dam road"].coords[-1], "capacity": 150},
         {"name": "Jinyun school", "kind": "school", "uv": by["School lane"].coords[-1], "capacity": 600},
     ] if vb else []
@@ -241,8 +241,10 @@ def evacuees(roads: list[Way]) -> list[dict[str, Any]]:
     return [
         {"name": "Orchard workers", "people": 6, "uv": by["Orchard track"].coords[-1]},
         {"name": "Hikers", "people": 3, "uv": by["Forest track"].coords[-1]},
-        {"name": "Village A residents", "people": 120, "uv": _nearest_vertex(by["South-east valley road"], *tsp(600, 850))},
-        {"name": "Car on valley road", "people": 2, "uv": _nearest_vertex(by["South-east valley road"], *tsp(-300, 1150))},
+        {"name": "Village A residents", "people": 120,
+         "uv": _nearest_vertex(by["South-east valley road"], *tsp(600, 850))},
+        {"name": "Car on valley road", "people": 2,
+         "uv": _nearest_vertex(by["South-east valley road"], *tsp(-300, 1150))},
     ]
 
 

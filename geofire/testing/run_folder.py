@@ -84,7 +84,8 @@ def _mask_polygons(mask: np.ndarray, grid: Any) -> Any:
     import shapely
     from shapely.geometry import shape
 
-    polys = [shape(g) for g, v in rasterio.features.shapes(mask.astype("uint8"), mask=mask, transform=grid.transform) if v == 1]
+    polys = [shape(g) for g, v in rasterio.features.shapes(mask.astype("uint8"), mask=mask, transform=grid.transform)
+             if v == 1]
     if not polys:
         return None
     return shapely.union_all(polys).simplify(grid.cell_size / 2)
@@ -175,8 +176,9 @@ def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 
         stack[b] = s + rng.normal(0, 0.003, grid.shape)
     sensing = ref - timedelta(minutes=20)
     fx.inputs["s2_stack"] = write_raster(run / "work/s2_stack.tif", stack, grid, descriptions=bands,
-                                         tags={"SENSING_TIME": sensing.strftime("%Y-%m-%dT%H:%M:%SZ"), "PLATFORM": "SYNTHETIC",
-                                               "TILE": "48RUT", "PROCESSING_BASELINE": "04.00", "PRODUCT_ID": "SYNTHETIC"})
+                                         tags={"SENSING_TIME": sensing.strftime("%Y-%m-%dT%H:%M:%SZ"),
+                                               "PLATFORM": "SYNTHETIC", "TILE": "48RUT",
+                                               "PROCESSING_BASELINE": "04.00", "PRODUCT_ID": "SYNTHETIC"})
 
     # roads: a jittered lattice (5 x 5 nodes), two-way edges
     G = nx.MultiDiGraph(crs=FIXTURE_CRS)
@@ -228,7 +230,8 @@ def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 
     smoke_poly = _mask_polygons(smoke, grid)
     active_parts = list(getattr(active_poly, "geoms", [active_poly]))
     layers = {
-        "active_fire": gdf([{"observed_at": obs, "area_m2": p.area, "confidence": 0.9} for p in active_parts], active_parts),
+        "active_fire": gdf([{"observed_at": obs, "area_m2": p.area, "confidence": 0.9} for p in active_parts],
+                           active_parts),
         "burned_area": gdf([{"observed_at": obs, "area_m2": burnt_poly.area}], [burnt_poly]),
         "smoke": gdf([{"observed_at": obs, "area_m2": smoke_poly.area}], [smoke_poly]),
         "fire_source": gdf([{"observed_at": obs, "confidence": 0.95}], [Point(src)]),
@@ -267,7 +270,8 @@ def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 
             if found is None:
                 continue
             t, path, sh = found
-            line = shapely.line_merge(shapely.MultiLineString([H[u][v]["geometry"] for u, v in zip(path[:-1], path[1:], strict=True)]))
+            line = shapely.line_merge(shapely.MultiLineString([H[u][v]["geometry"]
+                                                               for u, v in zip(path[:-1], path[1:], strict=True)]))
             t_exit = np.cumsum([H[u][v]["w"] for u, v in zip(path[:-1], path[1:], strict=True)])
             closes = np.array([H[u][v]["closes"] for u, v in zip(path[:-1], path[1:], strict=True)])
             margins = closes - t_exit
@@ -278,7 +282,8 @@ def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 
                                "travel_time_s": t, "length_m": float(line.length), "slack_s": slack})
             route_geoms.append(line)
             if fire_aware:
-                trig_rows.append({"start_id": s, "leave_by": pd.Timestamp(ref + timedelta(seconds=slack if math.isfinite(slack) else 7200.0)),
+                leave_by = ref + timedelta(seconds=slack if math.isfinite(slack) else 7200.0)
+                trig_rows.append({"start_id": s, "leave_by": pd.Timestamp(leave_by),
                                   "reason": "latest departure that keeps the safety margin"})
                 trig_geoms.append(Point(pos[s]))
     routes = gdf(route_rows, route_geoms)
