@@ -1,7 +1,7 @@
 """Export one run folder: gather what the earlier steps wrote and write the GIS outputs.
 
-:func:`export_run` is what the workflow step ``export`` calls; it takes plain arguments so it
-can also be run on any run folder (``python -m geofire.export.run RUN_DIR NAME``).
+:func:`export_run` is what the workflow step ``export`` calls; it takes plain arguments, so
+it works on any run folder.
 Missing products are skipped (a workflow need not run every stage); what was found, written
 and checked is recorded in ``validation.json``.
 """
@@ -11,12 +11,15 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from geofire.grid import atomic_output
+
+if TYPE_CHECKING:
+    from geofire.export.styles import Style
 
 __all__ = ["ExportOptions", "export_run", "find_rasters"]
 
@@ -35,6 +38,36 @@ TITLES = {"active_fire": "Active fire", "burned_area": "Burned area", "smoke": "
 
 @dataclass(frozen=True)
 class ExportOptions:
+    """What :func:`export_run` writes.
+
+    Parameters
+    ----------
+    gpkg : bool
+        The styled GeoPackage ``NAME.gpkg``.
+    geojson : bool
+        ``fire.geojson`` (RFC 7946) of the fire layers.
+    qgis_project : bool
+        The QGIS project ``NAME.qgz``.
+    quicklooks : bool
+        The quicklook figures.
+    animation : bool
+        The fire/route animation (GIF) among the quicklooks.
+    animation_frames : int
+        Frames of the animation.
+    frame_ms : int
+        Duration of one frame (ms).
+    stac : bool
+        The STAC catalog (``item.json``, ``catalog.json``).
+    fix_cogs : bool
+        Rewrite rasters that fail the COG check as COGs (not those whose nodata is wrong).
+    strict : bool
+        Raise when an output check fails.
+    dpi : int
+        Resolution of the quicklooks (dots per inch).
+    geojson_precision : int
+        Decimal places of the GeoJSON coordinates (degrees).
+    """
+
     gpkg: bool = True
     geojson: bool = True
     qgis_project: bool = True
@@ -50,7 +83,21 @@ class ExportOptions:
 
 
 def find_rasters(run_dir: Path, inputs: Mapping[str, Path] | None = None) -> list[Path]:
-    """Raster products: ``rasters/*.tif`` plus any ``.tif`` input inside ``rasters/``."""
+    """The raster products of a run folder.
+
+    Parameters
+    ----------
+    run_dir : Path
+        The run folder.
+    inputs : mapping of str to Path or None, optional
+        Logical product name -> path; ``.tif``/``.tiff`` files among them that exist in a
+        folder named ``rasters`` count too.
+
+    Returns
+    -------
+    list of Path
+        ``rasters/*.tif`` plus those inputs, each file once, sorted by file name.
+    """
     found = {p.resolve(): p for p in sorted((run_dir / "rasters").glob("*.tif"))}
     for p in (inputs or {}).values():
         pp = Path(p)
@@ -91,6 +138,18 @@ def _raster_info(path: Path) -> _RasterInfo:
 
 
 def read_json(p: Path) -> dict[str, Any]:
+    """A JSON file's content, or an empty dict when it is missing or not valid JSON.
+
+    Parameters
+    ----------
+    p : Path
+        The JSON file.
+
+    Returns
+    -------
+    dict
+        The parsed content.
+    """
     try:
         return json.loads(p.read_text())
     except (OSError, ValueError):
@@ -98,6 +157,19 @@ def read_json(p: Path) -> dict[str, Any]:
 
 
 def parse_time(v: Any) -> datetime | None:
+    """An ISO 8601 time (``Z`` allowed) as an aware datetime; naive times are taken as UTC.
+
+    Parameters
+    ----------
+    v : Any
+        The time: a string, a datetime or anything whose ``str`` is ISO 8601; empty or None
+        gives None.
+
+    Returns
+    -------
+    datetime or None
+        The time, or None when ``v`` is empty or not a time.
+    """
     if not v:
         return None
     try:
@@ -107,144 +179,239 @@ def parse_time(v: Any) -> datetime | None:
     return t if t.tzinfo else t.replace(tzinfo=UTC)
 
 
+@dataclass
+class _Export:
+    """One export in progress: the run folder, the options, what was written (logical name ->
+    path) and the validation report."""
+
+    run: Path
+    name: str
+    synthetic: bool
+    reference_time: datetime
+    inputs: dict[str, Path]
+    opts: ExportOptions
+    say: Callable[[str], None]
+    out: dict[str, Path] = field(default_factory=dict)
+    report: dict[str, Any] = field(default_factory=dict)
+
+
 def export_run(run_dir: str | Path, name: str, *, reference_time: datetime, synthetic: bool,
                crs: Any = None, inputs: Mapping[str, Path] | None = None,
                options: ExportOptions | None = None, progress: Callable[[str], None] | None = None,
                aoi_lonlat: Any = None) -> dict[str, Path]:
-    """Write ``NAME.gpkg``, ``fire.geojson``, ``NAME.qgz``, quicklooks, STAC and
-    ``validation.json`` into ``run_dir``; returns ``{logical name: path}``."""
+    """Write the GIS outputs of one run folder.
 
-    from geofire.errors import InputDataError
-    from geofire.export import cog as cogmod
-    from geofire.export import geojson as gj
-    from geofire.export.gpkg import collect_vectors, prepare_layers, write_styled_gpkg
-    from geofire.export.qgis_project import ProjectLayer, write_qgis_project
-    from geofire.export.styles import raster_style, vector_style
+    ``NAME.gpkg`` (styled layers), ``fire.geojson``, ``NAME.qgz``, ``.qml`` sidecars of the
+    rasters, quicklooks, the STAC catalog and ``validation.json`` (what was found, written and
+    checked) go into ``run_dir``. Products the run lacks are skipped.
 
-    opts = options or ExportOptions()
-    say = progress or (lambda msg: None)
-    run = Path(run_dir)
-    inputs = dict(inputs or {})
-    out: dict[str, Path] = {}
-    report: dict[str, Any] = {"name": name, "synthetic": synthetic, "layers": {}, "geojson": {}, "cogs": {},
-                              "written": {}}
+    Parameters
+    ----------
+    run_dir : str or Path
+        The run folder (``work/``, ``rasters/``, ... as the earlier steps wrote them).
+    name : str
+        The workflow name: the stem of the GeoPackage and of the QGIS project.
+    reference_time : datetime
+        The run's reference time (UTC): the origin of arrival times and of the time range.
+    synthetic : bool
+        The inputs are synthetic (recorded in the outputs and stamped on the figures).
+    crs : Any, optional
+        The project CRS; default: the CRS of the first vector layer.
+    inputs : mapping of str to Path or None, optional
+        Logical product name -> path, overriding the default locations in the run folder.
+    options : ExportOptions or None, optional
+        What to write; default :class:`ExportOptions`.
+    progress : callable or None, optional
+        Called with a message before each long step.
+    aoi_lonlat : shapely geometry or None, optional
+        The STAC item's footprint (lon/lat); default: the data extent.
 
-    summary = read_json(Path(inputs.get("fire_summary") or run / "work/fire_summary.json"))
+    Returns
+    -------
+    dict of str to Path
+        Logical name -> path of everything written (``gpkg``, ``fire_geojson``,
+        ``qgis_project``, the quicklooks, ``export_validation``, ``stac_item``, ``stac_catalog``).
+
+    Raises
+    ------
+    InputDataError
+        With ``options.strict``, when an output check failed (after ``validation.json`` is written).
+    """
+    ex = _Export(Path(run_dir), name, synthetic, reference_time, dict(inputs or {}), options or ExportOptions(),
+                 progress or (lambda msg: None))
+    ex.report = {"name": name, "synthetic": synthetic, "layers": {}, "geojson": {}, "cogs": {}, "written": {}}
+    summary = read_json(Path(ex.inputs.get("fire_summary") or ex.run / "work/fire_summary.json"))
     observed_at = parse_time(summary.get("observed_at"))
 
-    # ---- vectors -> GeoPackage ------------------------------------------------------------
-    say("collecting vector layers")
-    raw = collect_vectors(run, inputs)
-    layers = prepare_layers(raw, reference_time=reference_time, observed_at=observed_at)
+    layers, styles = _export_vectors(ex, observed_at)
     if crs is None and layers:
         crs = next(iter(layers.values())).crs
+    _export_geojson(ex, layers)
+    rasters, raster_styles, infos, s2 = _export_rasters(ex)
+    extent = _extent(layers, [i.bounds for i in infos.values()])
+    if ex.opts.qgis_project and (layers or raster_styles) and crs is not None and extent is not None:
+        _export_project(ex, layers, styles, raster_styles, infos, crs, extent, observed_at)
+    if ex.opts.quicklooks:
+        _export_quicklooks(ex, layers, rasters, s2, observed_at)
+    problems = _write_validation(ex)
+    if ex.opts.stac:
+        _export_stac(ex, aoi_lonlat, crs, extent, observed_at)
+    if problems and ex.opts.strict:
+        from geofire.errors import InputDataError
+
+        raise InputDataError(f"{len(problems)} output check(s) failed in {ex.run} (see validation.json): "
+                             + "; ".join(problems[:5]))
+    return ex.out
+
+
+def _export_vectors(ex: _Export, observed_at: datetime | None) -> tuple[dict[str, Any], dict[str, Style]]:
+    """Collect the vector layers and style them; write the GeoPackage (``gpkg``)."""
+    from geofire.export.gpkg import collect_vectors, prepare_layers, write_styled_gpkg
+    from geofire.export.styles import vector_style
+
+    ex.say("collecting vector layers")
+    raw = collect_vectors(ex.run, ex.inputs)
+    layers = prepare_layers(raw, reference_time=ex.reference_time, observed_at=observed_at)
     styles = {n: vector_style(n, g) for n, g in layers.items()}
-    report["layers"] = {n: {"features": len(g), "crs": g.crs.to_string(), "renderer": styles[n].renderer,
-                            "temporal_field": styles[n].temporal_field, "label_field": styles[n].label_field}
-                        for n, g in layers.items()}
-    gpkg_path = run / f"{name}.gpkg"
-    if opts.gpkg and layers:
-        say(f"writing {gpkg_path.name}")
-        out["gpkg"] = write_styled_gpkg(gpkg_path, layers, styles, metadata={"workflow": name, "synthetic": synthetic})
+    ex.report["layers"] = {n: {"features": len(g), "crs": g.crs.to_string(), "renderer": styles[n].renderer,
+                               "temporal_field": styles[n].temporal_field, "label_field": styles[n].label_field}
+                           for n, g in layers.items()}
+    gpkg_path = ex.run / f"{ex.name}.gpkg"
+    if ex.opts.gpkg and layers:
+        ex.say(f"writing {gpkg_path.name}")
+        ex.out["gpkg"] = write_styled_gpkg(gpkg_path, layers, styles,
+                                           metadata={"workflow": ex.name, "synthetic": ex.synthetic})
+    return layers, styles
 
-    # ---- GeoJSON ----------------------------------------------------------------------------
-    meta = {"name": name, "synthetic": synthetic, "reference_time": gj.iso_utc(reference_time)}
+
+def _export_geojson(ex: _Export, layers: Mapping[str, Any]) -> None:
+    """Write ``fire.geojson`` (``fire_geojson``) and validate it and ``routes.geojson``."""
+    from geofire.export import geojson as gj
+
+    meta = {"name": ex.name, "synthetic": ex.synthetic, "reference_time": gj.iso_utc(ex.reference_time)}
     fire_layers = {n: layers[n] for n in FIRE_GEOJSON_LAYERS if n in layers}
-    if opts.geojson and fire_layers:
-        out["fire_geojson"] = gj.write_geojson(fire_layers, run / "fire.geojson", precision=opts.geojson_precision,
-                                               foreign_members=meta)
+    if ex.opts.geojson and fire_layers:
+        ex.out["fire_geojson"] = gj.write_geojson(fire_layers, ex.run / "fire.geojson",
+                                                  precision=ex.opts.geojson_precision, foreign_members=meta)
     for f in ("fire.geojson", "routes.geojson"):
-        p = run / f
+        p = ex.run / f
         if p.exists():
-            report["geojson"][f] = gj.validate_geojson(p)
+            ex.report["geojson"][f] = gj.validate_geojson(p)
 
-    # ---- rasters: COG checks and sidecar styles ----------------------------------------------
-    rasters = find_rasters(run, inputs)
-    raster_styles = {}
+
+def _export_rasters(ex: _Export) -> tuple[list[Path], dict[Path, Style], dict[Path, _RasterInfo], Path | None]:
+    """Check the raster products as COGs (rewriting them with ``fix_cogs``) and write their
+    ``.qml`` sidecars; style the Sentinel-2 stack too. Returns the products, the styles and
+    infos (products and stack) and the stack (None if absent)."""
+    from geofire.export import cog as cogmod
+    from geofire.export.styles import raster_style
+
+    rasters = find_rasters(ex.run, ex.inputs)
+    raster_styles: dict[Path, Style] = {}
     infos: dict[Path, _RasterInfo] = {}
     for p in rasters:
         rep = cogmod.validate_cog(p)
-        if not rep.valid and opts.fix_cogs and not any("nodata" in e for e in rep.errors):
+        if not rep.valid and ex.opts.fix_cogs and not any("nodata" in e for e in rep.errors):
             cogmod.ensure_cog(p)
             rep = cogmod.validate_cog(p)
             rep.warnings.append("rewritten as COG by the export step")
-        report["cogs"][f"rasters/{p.name}"] = rep.as_dict()
+        ex.report["cogs"][f"rasters/{p.name}"] = rep.as_dict()
         info = infos[p] = _raster_info(p)
         st = raster_style(p.stem, dtype=info.dtype, vmin=info.lo, vmax=info.hi, band_names=info.descriptions,
                           count=info.count)
         raster_styles[p] = st
-        qml = p.with_suffix(".qml")
-        with atomic_output(qml) as tmp:
+        with atomic_output(p.with_suffix(".qml")) as tmp:
             tmp.write_text(st.qml, encoding="utf-8")
-    s2 = Path(inputs.get("s2_stack") or run / "work/s2_stack.tif")
-    if s2.exists():
-        info = infos[s2] = _raster_info(s2)
-        raster_styles[s2] = raster_style(s2.stem, dtype=info.dtype, vmin=info.lo, vmax=info.hi,
-                                         band_names=info.descriptions, count=info.count)
+    s2 = Path(ex.inputs.get("s2_stack") or ex.run / "work/s2_stack.tif")
+    if not s2.exists():
+        return rasters, raster_styles, infos, None
+    info = infos[s2] = _raster_info(s2)
+    raster_styles[s2] = raster_style(s2.stem, dtype=info.dtype, vmin=info.lo, vmax=info.hi,
+                                     band_names=info.descriptions, count=info.count)
+    return rasters, raster_styles, infos, s2
 
-    # ---- QGIS project ------------------------------------------------------------------------
-    extent = _extent(layers, [i.bounds for i in infos.values()])
-    if opts.qgis_project and (layers or raster_styles) and crs is not None and extent is not None:
-        say(f"writing {name}.qgz")
-        plist: list[ProjectLayer] = []
-        if "gpkg" in out:
-            for group, names in GROUPS.items():
-                for n in names:
-                    if n in layers:
-                        g = layers[n]
-                        geom, wkb = _geom_kind(g, n)
-                        plist.append(ProjectLayer(n, "vector", f"./{gpkg_path.name}|layername={n}", "ogr", styles[n],
-                                                  g.crs, _bounds4(g.total_bounds) if len(g) else extent, group,
-                                                  TITLES.get(n, n), geom, wkb))
-        for p, st in raster_styles.items():
-            rel = p.resolve().relative_to(run.resolve()).as_posix()
-            vis = p.stem in ("fire_arrival", "s2_stack")
-            title = st.description if p.stem != "s2_stack" else "Sentinel-2 true colour"
-            plist.append(ProjectLayer(p.stem, "raster", f"./{rel}", "gdal", st, infos[p].crs_wkt,
-                                      infos[p].bounds, "Rasters", title, visible=vis))
-        t0 = reference_time
-        t1 = reference_time + timedelta(hours=3)
-        if "fire_isochrones" in layers and "valid_at" in layers["fire_isochrones"]:
-            t1 = max(t1, layers["fire_isochrones"]["valid_at"].max().to_pydatetime())
-        if observed_at:
-            t0 = min(t0, observed_at)
-        out["qgis_project"] = write_qgis_project(run / f"{name}.qgz", plist, title=f"geofire: {name}"
-                                                 + (" (synthetic inputs)" if synthetic else ""), crs=crs,
-                                                 extent=extent, groups=[*GROUPS, "Rasters"], time_range=(t0, t1))
 
-    # ---- quicklooks ----------------------------------------------------------------------------
-    if opts.quicklooks:
-        from geofire.export import quicklooks
+def _export_project(ex: _Export, layers: Mapping[str, Any], styles: Mapping[str, Style],
+                    raster_styles: Mapping[Path, Style], infos: Mapping[Path, _RasterInfo], crs: Any,
+                    extent: tuple[float, float, float, float], observed_at: datetime | None) -> None:
+    """Write the QGIS project ``NAME.qgz`` (``qgis_project``): the GeoPackage's layers by group,
+    then the rasters."""
+    from geofire.export.qgis_project import ProjectLayer, write_qgis_project
 
-        say("drawing quicklooks")
-        out.update(quicklooks.draw_all(run, layers, rasters=rasters, s2_stack=s2 if s2.exists() else None,
-                                       name=name, synthetic=synthetic, reference_time=reference_time,
-                                       observed_at=observed_at, dpi=opts.dpi, animation=opts.animation,
-                                       frames=opts.animation_frames, frame_ms=opts.frame_ms))
+    ex.say(f"writing {ex.name}.qgz")
+    plist: list[ProjectLayer] = []
+    if "gpkg" in ex.out:
+        for group, names in GROUPS.items():
+            for n in (n for n in names if n in layers):
+                g = layers[n]
+                geom, wkb = _geom_kind(g, n)
+                plist.append(ProjectLayer(n, "vector", f"./{ex.name}.gpkg|layername={n}", "ogr", styles[n], g.crs,
+                                          _bounds4(g.total_bounds) if len(g) else extent, group, TITLES.get(n, n),
+                                          geom, wkb))
+    for p, st in raster_styles.items():
+        rel = p.resolve().relative_to(ex.run.resolve()).as_posix()
+        vis = p.stem in ("fire_arrival", "s2_stack")
+        title = st.description if p.stem != "s2_stack" else "Sentinel-2 true colour"
+        plist.append(ProjectLayer(p.stem, "raster", f"./{rel}", "gdal", st, infos[p].crs_wkt,
+                                  infos[p].bounds, "Rasters", title, visible=vis))
+    title = f"geofire: {ex.name}" + (" (synthetic inputs)" if ex.synthetic else "")
+    ex.out["qgis_project"] = write_qgis_project(ex.run / f"{ex.name}.qgz", plist, title=title, crs=crs, extent=extent,
+                                                groups=[*GROUPS, "Rasters"],
+                                                time_range=_time_range(ex.reference_time, layers, observed_at))
 
-    report["written"] = {k: str(Path(v).resolve().relative_to(run.resolve())) if Path(v).resolve().is_relative_to(run.resolve())
-                         else str(v) for k, v in out.items()}
-    problems = [f"{f}: {p}" for f, ps in report["geojson"].items() for p in ps]
-    problems += [f"{f}: {e}" for f, r in report["cogs"].items() for e in r["errors"]]
-    report["problems"] = problems
-    vpath = run / "validation.json"
+
+def _time_range(reference_time: datetime, layers: Mapping[str, Any],
+                observed_at: datetime | None) -> tuple[datetime, datetime]:
+    """The Temporal Controller's range: from the observation (or the reference time) to the
+    last isochrone, at least three hours after the reference time."""
+    t0 = reference_time
+    t1 = reference_time + timedelta(hours=3)
+    if "fire_isochrones" in layers and "valid_at" in layers["fire_isochrones"]:
+        t1 = max(t1, layers["fire_isochrones"]["valid_at"].max().to_pydatetime())
+    if observed_at:
+        t0 = min(t0, observed_at)
+    return t0, t1
+
+
+def _export_quicklooks(ex: _Export, layers: Mapping[str, Any], rasters: list[Path], s2: Path | None,
+                       observed_at: datetime | None) -> None:
+    """Draw the quicklook figures (and the animation) into ``quicklooks/``."""
+    from geofire.export import quicklooks
+
+    ex.say("drawing quicklooks")
+    ex.out.update(quicklooks.draw_all(ex.run, layers, rasters=rasters, s2_stack=s2, name=ex.name,
+                                      synthetic=ex.synthetic, reference_time=ex.reference_time,
+                                      observed_at=observed_at, dpi=ex.opts.dpi, animation=ex.opts.animation,
+                                      frames=ex.opts.animation_frames, frame_ms=ex.opts.frame_ms))
+
+
+def _export_stac(ex: _Export, aoi_lonlat: Any, crs: Any, extent: tuple[float, float, float, float] | None,
+                 observed_at: datetime | None) -> None:
+    """Write the STAC catalog of the run folder (``stac_item``, ``stac_catalog``)."""
+    from geofire.export import stac
+
+    ex.say("writing the STAC catalog")
+    stac.catalog_run_folder(ex.run, ex.name, geometry=_footprint(aoi_lonlat, crs, extent), synthetic=ex.synthetic,
+                            reference_time=ex.reference_time, observed_at=observed_at)
+    ex.out["stac_item"] = ex.run / "item.json"
+    ex.out["stac_catalog"] = ex.run / "catalog.json"
+
+
+def _write_validation(ex: _Export) -> list[str]:
+    """Write ``validation.json`` (``export_validation``); returns the failed checks (also logged)."""
+    run = ex.run.resolve()
+    ex.report["written"] = {k: str(Path(v).resolve().relative_to(run)) if Path(v).resolve().is_relative_to(run)
+                            else str(v) for k, v in ex.out.items()}
+    problems = [f"{f}: {p}" for f, ps in ex.report["geojson"].items() for p in ps]
+    problems += [f"{f}: {e}" for f, r in ex.report["cogs"].items() for e in r["errors"]]
+    ex.report["problems"] = problems
+    vpath = ex.run / "validation.json"
     with atomic_output(vpath) as tmp:
-        tmp.write_text(json.dumps(report, indent=1, default=str))
-    out["export_validation"] = vpath
+        tmp.write_text(json.dumps(ex.report, indent=1, default=str))
+    ex.out["export_validation"] = vpath
     for msg in problems:
         log.warning("export check failed: %s", msg)
-    if opts.stac:
-        from geofire.export import stac
-
-        say("writing the STAC catalog")
-        stac.catalog_run_folder(run, name, geometry=_footprint(aoi_lonlat, crs, extent), synthetic=synthetic,
-                                reference_time=reference_time, observed_at=observed_at)
-        out["stac_item"] = run / "item.json"
-        out["stac_catalog"] = run / "catalog.json"
-    if problems and opts.strict:
-        raise InputDataError(f"{len(problems)} output check(s) failed in {run} (see validation.json): "
-                             + "; ".join(problems[:5]))
-    return out
+    return problems
 
 
 def _bounds4(b: Any) -> tuple[float, float, float, float]:
@@ -279,17 +446,3 @@ def _extent(layers: Mapping[str, Any], raster_bounds: list[tuple[float, float, f
     if not boxes:
         return None
     return (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes))
-
-
-if __name__ == "__main__":  # pragma: no cover
-    import argparse
-
-    ap = argparse.ArgumentParser(description="Export a geofire run folder (GeoPackage, GeoJSON, QGIS project, ...)")
-    ap.add_argument("run_dir")
-    ap.add_argument("name")
-    ap.add_argument("--reference-time", required=True)
-    ap.add_argument("--synthetic", action="store_true")
-    a = ap.parse_args()
-    res = export_run(a.run_dir, a.name, reference_time=parse_time(a.reference_time) or datetime.now(UTC),
-                     synthetic=a.synthetic)
-    print(json.dumps({k: str(v) for k, v in res.items()}, indent=1))
