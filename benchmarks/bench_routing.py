@@ -156,7 +156,8 @@ def cases(quick: bool) -> list[dict]:
     for s, t in pairs * 2:
         tq, res = _median_time(lambda s=s, t=t: earliest_arrival(csr, tt_slots, s, [t], closes=closes, margin=300.0,
                                                                  landmarks=lm), 3)
-        te, res_e = _median_time(lambda s=s, t=t: earliest_arrival(csr, tt_slots, s, [t], closes=closes, margin=300.0), 1)
+        te, res_e = _median_time(lambda s=s, t=t: earliest_arrival(csr, tt_slots, s, [t], closes=closes,
+                                                                   margin=300.0), 1)
         agree &= (res.time == res_e.time) or abs(res.time - res_e.time) <= 1e-6 * max(1.0, res.time)
         td_times.append(tq)
         td_euclid.append(te)
@@ -227,7 +228,8 @@ def main() -> None:
     rows = cases(args.quick)
     print(f"{'case':24s} {'size':42s} {'geofire':>10s} {'baseline':>30s} {'base s':>10s} {'ratio':>9s}")
     for r in rows:
-        extra = {k: v for k, v in r.items() if k not in ("name", "size", "geofire_s", "baseline", "baseline_s", "ratio")}
+        extra = {k: v for k, v in r.items()
+                 if k not in ("name", "size", "geofire_s", "baseline", "baseline_s", "ratio")}
         print(f"{r['name']:24s} {r['size']:42s} {r['geofire_s']:10.4f} {r['baseline']:>30s} "
               f"{r['baseline_s']:10.4f} {r['ratio']:9.1f}x {extra if extra else ''}")
 

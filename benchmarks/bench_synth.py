@@ -47,7 +47,8 @@ def cases(quick: bool) -> list[dict[str, Any]]:
          "baseline": "budget (< 60 s, one core)", "baseline_s": 60.0, "ratio": round(60.0 / r["cold"], 2),
          "peak_rss_mb": round(r["rss_mb"], 1), "size_budget_mb": 30.0},
         {"name": "generate_demo_reuse", "size": "stamp check", "geofire_s": round(r["warm"], 4),
-         "baseline": "cold generation", "baseline_s": round(r["cold"], 2), "ratio": round(r["cold"] / max(r["warm"], 1e-6), 1)},
+         "baseline": "cold generation", "baseline_s": round(r["cold"], 2),
+         "ratio": round(r["cold"] / max(r["warm"], 1e-6), 1)},
     ]
 
 

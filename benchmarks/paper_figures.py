@@ -258,7 +258,8 @@ def heuristic_study(classes: np.ndarray, *, n: int = 200, seed: int = 1) -> dict
         "pairs": int(arr.shape[0]),
         "paper_suboptimal_fraction": float(np.mean(excess > 1e-9)),
         "paper_mean_excess_pct": float(100 * excess.mean()),
-        "paper_median_excess_pct_when_suboptimal": float(100 * np.median(excess[excess > 1e-9])) if np.any(excess > 1e-9) else 0.0,
+        "paper_median_excess_pct_when_suboptimal": (float(100 * np.median(excess[excess > 1e-9]))
+                                                    if np.any(excess > 1e-9) else 0.0),
         "paper_max_excess_pct": float(100 * excess.max()),
         "admissible_equals_optimum": bool(np.allclose(arr[:, 2], arr[:, 0], rtol=1e-12)),
         "expanded_median": {"dijkstra": float(np.median(arr[:, 3])), "paper": float(np.median(arr[:, 4])),
@@ -285,7 +286,8 @@ def main(argv: list[str] | None = None) -> None:
                 "fig10": "comparison 3: the fire cuts the road network (walker trapped)"}
     for key, run in ex["figures"].items():
         plot_pair(out / f"{key}.png", classes, run,
-                  f"EMSR408 AOI05 roads (green good, white poor), fire CA from FIRMS {ex['firms_day']} - {captions[key]}")
+                  f"EMSR408 AOI05 roads (green good, white poor), fire CA from FIRMS {ex['firms_day']} "
+                  f"- {captions[key]}")
         numbers[key] = {"start_rc": list(run["start"]), "goal_rc": list(run["goal"]),
                         "f_without_fire": round(run["calm"].f, 1), "f_with_fire": round(run["dyn"].f, 1),
                         "status": run["dyn"].status, "replans": run["dyn"].replans,

@@ -69,7 +69,8 @@ def _import_graph() -> nx.DiGraph:
     g = nx.DiGraph()
     for mod in mods:
         rel = mod.split(".")[1:]
-        path = PKG.joinpath(*rel, "__init__.py") if PKG.joinpath(*rel).is_dir() else PKG.joinpath(*rel[:-1], rel[-1] + ".py") if rel else PKG / "__init__.py"
+        path = (PKG.joinpath(*rel, "__init__.py") if PKG.joinpath(*rel).is_dir()
+                else PKG.joinpath(*rel[:-1], rel[-1] + ".py") if rel else PKG / "__init__.py")
         g.add_node(mod)
         for dep in _module_level_imports(path, mod):
             if dep in mods and dep != mod:
@@ -178,7 +179,8 @@ def test_every_read_product_is_declared_by_some_step():
 
 
 def test_public_api_imports_lazily_and_resolves():
-    r = subprocess.run([sys.executable, "-c", "import sys, geofire; print('torch' in sys.modules, 'rasterio' in sys.modules)"],
+    r = subprocess.run([sys.executable, "-c",
+                        "import sys, geofire; print('torch' in sys.modules, 'rasterio' in sys.modules)"],
                        capture_output=True, text=True, check=True, timeout=60)
     assert r.stdout.split() == ["False", "False"]
     for name in geofire.__all__:

@@ -25,7 +25,8 @@ def test_validate_reports_all_errors_with_lines(tmp_path, aoi_file, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert any(line.startswith(f"{wf}:4: resolution_m:") for line in err), err
     assert any(line.startswith(f"{wf}:5: colour:") and "unknown key" in line for line in err), err
-    assert any(line.startswith(f"{wf}:7: roads.vectors") or line.startswith(f"{wf}:8: roads.vectors") for line in err), err
+    assert any(line.startswith(f"{wf}:7: roads.vectors") or line.startswith(f"{wf}:8: roads.vectors")
+               for line in err), err
     assert main(["validate", str(wf2)]) == 2
     err2 = capsys.readouterr().err
     assert f"{wf2}:2: aoi: file not found" in err2

@@ -98,7 +98,8 @@ STEPS = [
     Step("satellite", _satellite, section="description", sections=(), enabled=lambda cfg: True,
          satellite_dependent=True, may_produce=("*",)),
     Step("road_graph", _road_graph, may_produce=("*",)),
-    Step("fire_spread", _fire_spread, needs=("s2_stack",), optional=("road_graph",), satellite_dependent=True, may_produce=("*",)),
+    Step("fire_spread", _fire_spread, needs=("s2_stack",), optional=("road_graph",), satellite_dependent=True,
+         may_produce=("*",)),
 ]
 
 

@@ -91,7 +91,8 @@ def test_ndvi_from_s2_stack_and_raster(tmp_path):
     q = write_raster(tmp_path / "s2b.tif", np.stack([red, nir]), g10, descriptions=["B11", "B12"])
     with pytest.raises(MissingBandsError, match="B04"):
         ndvi_from_s2_stack(q, g2)
-    ortho = write_raster(tmp_path / "o.tif", np.stack([red * 255, red * 255, red * 255, nir * 255]).astype(np.uint8), g10)
+    ortho = write_raster(tmp_path / "o.tif", np.stack([red * 255, red * 255, red * 255, nir * 255]).astype(np.uint8),
+                         g10)
     nd = write_ndvi_raster(ortho, tmp_path / "ndvi.tif", red_band=1, nir_band=4, block_rows=3)
     with rasterio.open(nd) as ds:
         a = ds.read(1)

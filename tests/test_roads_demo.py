@@ -72,7 +72,8 @@ def test_segmented_demo_ortho(demo, tmp_path):
         grid = GeoGrid.from_dataset(ds)
     lines = gpd.read_file(demo["uav_road_lines"]).to_crs(grid.crs)
     paved = lines[lines["surface"].isin(["asphalt", "concrete"])]
-    m = rasterize([(g.buffer(w / 2, cap_style="flat"), 1) for g, w in zip(paved.geometry, paved["width_m"], strict=True)],
+    m = rasterize([(g.buffer(w / 2, cap_style="flat"), 1)
+                   for g, w in zip(paved.geometry, paved["width_m"], strict=True)],
                   out_shape=grid.shape, transform=grid.transform)
     assert (p[m > 0] >= 0.5).mean() >= 0.55  # measured 0.65 (v1: 0.62)
     with rasterio.open(demo["uav_road_mask"]) as ds:

@@ -112,7 +112,8 @@ def test_reference_forward_semantics():
         a3 = torch.relu(d.dilate3(a2))
         a4 = torch.relu(d.dilate4(a3))
         assert torch.allclose(d(x), x + a1 + a2 + a3 + a4)
-    assert [d.dilate1.dilation, d.dilate2.dilation, d.dilate3.dilation, d.dilate4.dilation] == [(1, 1), (2, 2), (4, 4), (8, 8)]
+    assert ([d.dilate1.dilation, d.dilate2.dilation, d.dilate3.dilation, d.dilate4.dilation]
+            == [(1, 1), (2, 2), (4, 4), (8, 8)])
 
 
 def test_rgb_checkpoint_into_rgbnir_model():

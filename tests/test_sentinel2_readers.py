@@ -124,7 +124,8 @@ def _stac_item(tmp_path: Path, item_id: str, when: datetime, value: float, *, sc
                        properties={"platform": "sentinel-2b", "s2:mgrs_tile": "33TVM",
                                    "s2:processing_baseline": "05.09"})
     for key in ("blue", "swir22", "scl"):
-        arr = np.full(GRID.shape, 9 if key == "scl" else int(value * 10000 + 1000), "uint16" if key != "scl" else "uint8")
+        arr = np.full(GRID.shape, 9 if key == "scl" else int(value * 10000 + 1000),
+                      "uint16" if key != "scl" else "uint8")
         write_raster(folder / f"{key}.tif", arr, GRID, nodata=0 if key != "scl" else None)
         extra = {"raster:bands": [{"scale": 0.0001, "offset": -0.1, "nodata": 0}]} if scale and key != "scl" else {}
         item.add_asset(key, pystac.Asset(f"./{key}.tif", media_type=pystac.MediaType.COG, extra_fields=extra))

@@ -31,7 +31,8 @@ def _clean(r: S2.S2Result) -> np.ndarray:
 def test_shapes_native_resolution(r):
     H, W = r.cover10.shape
     for b in BANDS:
-        k = {10: 1, 20: 2, 60: 6}[{"B01": 60, "B09": 60, "B10": 60}.get(b, 10 if b in ("B02", "B03", "B04", "B08") else 20)]
+        k = {10: 1, 20: 2, 60: 6}[{"B01": 60, "B09": 60, "B10": 60}.get(
+            b, 10 if b in ("B02", "B03", "B04", "B08") else 20)]
         assert r.reflectance[b].shape == (H // k, W // k), b
     assert set(r.dn) == set(BANDS) - {"B10"}           # L2A has no cirrus band
     assert r.scl.shape == (H // 2, W // 2) and r.scl.dtype == np.uint8
@@ -63,7 +64,8 @@ def test_ndvi_per_cover(r):
 def test_burn_scar_low_nir_high_swir(r):
     R = r.reflectance
     burned20 = (S2.block_mean(r.burned10, 2) > 0.99) & (r.fire20 == 0) & (S2.block_mean(r.smoke10, 2) < 0.3)
-    forest20 = (S2.block_mean(_clean(r).astype(float), 2) == 1) & (S2.block_mean((r.cover10 == 1).astype(float), 2) == 1)
+    forest20 = ((S2.block_mean(_clean(r).astype(float), 2) == 1)
+                & (S2.block_mean((r.cover10 == 1).astype(float), 2) == 1))
     nbr = (R["B8A"] - R["B12"]) / (R["B8A"] + R["B12"])
     assert burned20.sum() > 200
     assert np.median(nbr[burned20]) < 0 < np.median(nbr[forest20])

@@ -170,7 +170,9 @@ _SLOW_SCRIPT = textwrap.dedent("""
     def quick(ctx):
         p = ctx.path("work/quick.txt"); p.write_text(sys.argv[4]); return {"quick": p}
 
-    runner.ALL_STEPS = [Step("quick", quick, may_produce=("*",)), Step("slow", slow, may_produce=("*",))] if sys.argv[4] == "2" else [Step("quick", quick, may_produce=("*",))]
+    runner.ALL_STEPS = [Step("quick", quick, may_produce=("*",))]
+    if sys.argv[4] == "2":
+        runner.ALL_STEPS.append(Step("slow", slow, may_produce=("*",)))
     runner.run_workflow(sys.argv[1], out_root=sys.argv[2])
 """)
 
