@@ -267,8 +267,9 @@ def _runnable_algorithms(params: FireParams, present: set[str]) -> tuple[list[st
     for a, why in skipped.items():
         log.warning("active fire: %s skipped: %s", a, why)
     if not runnable:
-        raise MissingBandsError(sorted({b for a in params.algorithms for b in active.required_bands(a, params.nir_band)}),
-                                sorted(present), f"any of the active-fire algorithms {', '.join(params.algorithms)}")
+        needed = sorted({b for a in params.algorithms for b in active.required_bands(a, params.nir_band)})
+        raise MissingBandsError(needed, sorted(present),
+                                f"any of the active-fire algorithms {', '.join(params.algorithms)}")
     if params.primary != "vote" and params.primary not in runnable:
         raise MissingBandsError(active.required_bands(params.primary, params.nir_band), sorted(present),
                                 f"the primary active-fire algorithm {params.primary}")
@@ -333,7 +334,8 @@ def _plan(stack_path: Path, params: FireParams, pre_stack_path: Path | None) -> 
         params.nir_band in present or "B8A" in present or "B08" in present) and "B12" in present
     smoke_ok = params.smoke_enabled and set(smoke.SMOKE_REQUIRED) <= present
     if params.smoke_enabled and not smoke_ok:
-        log.warning("smoke skipped: %s", MissingBandsError(list(smoke.SMOKE_REQUIRED), sorted(present), "the smoke mask"))
+        log.warning("smoke skipped: %s",
+                    MissingBandsError(list(smoke.SMOKE_REQUIRED), sorted(present), "the smoke mask"))
     return _Plan(grid, observed_at, t_obs, present, runnable, skipped, min_votes, halo, pre_ds, method, index_fns,
                  idx_names, nir_pre, do_dnbr, smoke_ok)
 
@@ -535,7 +537,8 @@ def _burned_area(out_dir: Path, plan: _Plan, params: FireParams, acc: _Accumulat
 
 
 def _summary(plan: _Plan, params: FireParams, acc: _Accumulators, clusters: list[FireCluster],
-             plume: smoke.Plume | None, n_fire: int, n_smoke: int | None, ba_codes: np.ndarray | None) -> dict[str, Any]:
+             plume: smoke.Plume | None, n_fire: int, n_smoke: int | None,
+             ba_codes: np.ndarray | None) -> dict[str, Any]:
     """The scene summary (``fire_summary.json``): fire source, wind, detections, burned area."""
     source = clusters[0] if clusters else None
     pa = plan.grid.res[0] * plan.grid.res[1]
@@ -744,7 +747,8 @@ def _quicklooks(stack_path: Path, qdir: Path, grid: GeoGrid, fire_path: Path, pr
     for name, (title, fn) in makers.items():
         need = views.VIEW_BANDS[name]
         if not set(need) <= present:
-            log.info("quicklook %s skipped: needs %s, the scene has %s", name, ", ".join(need), ", ".join(sorted(present)))
+            log.info("quicklook %s skipped: needs %s, the scene has %s", name, ", ".join(need),
+                     ", ".join(sorted(present)))
             continue
         out[name] = views.write_quicklook(qdir / f"{name}.png", fn(), title=title + suffix, synthetic=synthetic)
     return out

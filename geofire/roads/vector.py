@@ -4,9 +4,9 @@
 
 * OpenStreetMap ``.osm.pbf`` / ``.osm`` (also ``.osm.gz``, ``.osm.bz2``) through GDAL's OSM
   driver (its ``lines`` layer; tags outside the default columns come from ``other_tags``), and
-* GeoJSON / GeoPackage / Shapefile lines (``.geojson.gz`` read through ``/vsigzip/``), e.g. the Copernicus EMS rapid-mapping
-  ``transportationL`` layer (roads are ``obj_type`` 211; railways 212 and airfield runways 213
-  are dropped; the road class comes from the ``info`` code),
+* GeoJSON / GeoPackage / Shapefile lines (``.geojson.gz`` read through ``/vsigzip/``), e.g. the
+  Copernicus EMS rapid-mapping ``transportationL`` layer (roads are ``obj_type`` 211; railways
+  212 and airfield runways 213 are dropped; the road class comes from the ``info`` code),
 
 and builds a graph in osmnx conventions: an ``nx.MultiDiGraph`` in a projected CRS (the UTM zone
 of the data unless told), nodes with ``x``, ``y``, ``street_count``; one edge per direction a
