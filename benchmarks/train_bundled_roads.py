@@ -67,7 +67,8 @@ def train_v2(out_dir: str | Path, *, minutes: float | None = None, epochs: int =
         arch="dlinknet18_lite", in_channels=3,
         val_sources=[SyntheticScenes(12, size=384, seed=900000), uav_source(VAL_WINDOWS)],
         epochs=epochs, steps_per_epoch=steps_per_epoch, batch_size=8, crop=256, lr=2e-4, patience=2,
-        source_weights=[0.3, 0.3, 0.4], seed=seed, threads=threads, time_limit_s=None if minutes is None else minutes * 60.0,
+        source_weights=[0.3, 0.3, 0.4], seed=seed, threads=threads,
+        time_limit_s=None if minutes is None else minutes * 60.0,
         init_weights=init_weights_v1(),
     )
 
@@ -75,7 +76,8 @@ def train_v2(out_dir: str | Path, *, minutes: float | None = None, epochs: int =
 def init_weights_v1() -> Path:
     """The v1 weights to start from (``V1_WEIGHTS``; the bundled file is v2 now)."""
     if not V1_WEIGHTS.exists():
-        raise SystemExit(f"{V1_WEIGHTS} missing: git show 1014a8d:geofire/roads/weights/dlinknet18_lite_rgb.pt > {V1_WEIGHTS}")
+        raise SystemExit(f"{V1_WEIGHTS} missing: "
+                         f"git show 1014a8d:geofire/roads/weights/dlinknet18_lite_rgb.pt > {V1_WEIGHTS}")
     return V1_WEIGHTS
 
 

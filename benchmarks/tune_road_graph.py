@@ -101,7 +101,8 @@ def main() -> int:
         test = {"chosen": round(score(tw, chosen["threshold"], GraphParams(
             **{k: chosen[k] for k in ("gap_m", "gap_angle_deg", "join_m", "min_component_m")})), 4),
             "defaults": round(score(tw, 0.5, dflt), 4)}
-    print(json.dumps({"model": args.model, "tta": args.tta, "test": test, "chosen": chosen, "best": rows[0], "defaults": default, "top5": rows[:5],
+    print(json.dumps({"model": args.model, "tta": args.tta, "test": test, "chosen": chosen, "best": rows[0],
+                      "defaults": default, "top5": rows[:5],
                       "minutes": round((time.time() - t0) / 60, 1)}, indent=1))
     return 0
 

@@ -113,7 +113,8 @@ def test_admissible_equals_dijkstra_on_random_grids():
             # the path is 8-connected and its cost adds up
             from geofire.routing.grid_astar import step_cost
 
-            assert sum(step_cost(grid, p, q) for p, q in zip(pap.cells, pap.cells[1:], strict=False)) == pytest.approx(pap.f)
+            assert (sum(step_cost(grid, p, q) for p, q in zip(pap.cells, pap.cells[1:], strict=False))
+                    == pytest.approx(pap.f))
     assert worse > 0  # on random mixed grids the paper's variant is sometimes suboptimal
 
 

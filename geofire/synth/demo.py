@@ -246,22 +246,27 @@ def _generate_into(root: Path, seed: int) -> dict[str, Any]:
         tdir / "landcover.tif", s2.cover10, g10, descriptions=["landcover"],
         tags={**tags, "CLASSES": "1 forest, 2 grass/shrub, 3 bare, 4 water, 5 village, 6 road (pre-fire)"})
     out["truth_burned"] = write_raster(tdir / "burned.tif", (s2.burned10 >= 0.5).astype("uint8"), g10,
-                                       descriptions=["burned"], tags={**tags, "MEANING": "1 = burned (>= half the 10 m pixel)"})
+                                       descriptions=["burned"],
+                                       tags={**tags, "MEANING": "1 = burned (>= half the 10 m pixel)"})
     fire_cls = np.where(s2.fire20 >= S2.SATURATION_I, 2, np.where(s2.fire20 > 0, 1, 0)).astype("uint8")
     out["truth_active_fire"] = write_raster(tdir / "active_fire.tif", fire_cls, g20, descriptions=["active_fire"],
                                             tags={**tags, "MEANING": "1 = flaming, 2 = flaming with saturated B12"})
     out["truth_smoke"] = write_raster(tdir / "smoke.tif", np.round(s2.smoke10 * 100).astype("uint8"), g10,
-                                      descriptions=["smoke_opacity_pct"], tags={**tags, "MEANING": "smoke opacity at B02, percent"})
+                                      descriptions=["smoke_opacity_pct"],
+                                      tags={**tags, "MEANING": "smoke opacity at B02, percent"})
 
     # UAV
     uav = U.render(world, sun_az, sun_el)
     gu = S.uav_grid(U.RES)
     udir = root / "uav"
-    utags = {**tags, "SENSOR": "synthetic 4-band multispectral UAV camera", "ACQUISITION_TIME": S.SENSING_TIME.strftime("%Y-%m-%dT%H:%M:%SZ"),
+    utags = {**tags, "SENSOR": "synthetic 4-band multispectral UAV camera",
+             "ACQUISITION_TIME": S.SENSING_TIME.strftime("%Y-%m-%dT%H:%M:%SZ"),
              "REFLECTANCE_SCALE": repr(U.DN_SCALE), "BANDS": "red,green,blue,nir"}
-    out["uav_ortho"] = write_raster(udir / "uav_ortho.tif", uav.image, gu, descriptions=["red", "green", "blue", "nir"], tags=utags)
+    out["uav_ortho"] = write_raster(udir / "uav_ortho.tif", uav.image, gu, descriptions=["red", "green", "blue", "nir"],
+                                    tags=utags)
     out["uav_road_mask"] = write_raster(udir / "uav_road_mask.tif", uav.road_mask, gu, descriptions=["road"],
-                                        tags={**tags, "MEANING": "1 = road surface (centreline buffered by half the width)"},
+                                        tags={**tags,
+                                              "MEANING": "1 = road surface (centreline buffered by half the width)"},
                                         overview_resampling="nearest")
     feats = []
     for i, ln in enumerate(uav.lines):
@@ -358,7 +363,8 @@ def _generate_into(root: Path, seed: int) -> dict[str, Any]:
         "generator": "geofire.synth.demo", "generator_version": GENERATOR_VERSION,
         "geofire_version": geofire.__version__, "seed": seed, "complete": True,
         "crs": S.CRS_UTM,
-        "scene": {"bounds": list(g10.bounds), "shape_10m": list(g10.shape), "sensing_time": S.SENSING_TIME.strftime("%Y-%m-%dT%H:%M:%SZ"),
+        "scene": {"bounds": list(g10.bounds), "shape_10m": list(g10.shape),
+                  "sensing_time": S.SENSING_TIME.strftime("%Y-%m-%dT%H:%M:%SZ"),
                   "platform": PLATFORM, "tile": TILE, "processing_baseline": S2.BASELINE, "product": out["safe"].name,
                   "boa_add_offset": -1000, "quantification": 10000},
         "aoi_lonlat": list(S.AOI_LONLAT),
