@@ -88,8 +88,8 @@ def evaluate(model: str, demo_dir: str | Path) -> dict[str, Any]:
     """Demo ortho (:func:`geofire.roads.evaluate.evaluate_ortho`: IoU, paved/unpaved recall, APLS
     through segment_ortho -> mask_to_graph), Vegas (evaluate_tile, hold-out columns >= 910),
     synthetic validation scenes (evaluate_scenes)."""
-    from geofire.roads.evaluate import evaluate_ortho, evaluate_scenes, evaluate_tile
     from geofire.roads.checkpoints import load_predictor
+    from geofire.roads.evaluate import evaluate_ortho, evaluate_scenes, evaluate_tile
     from geofire.roads.train import VEGAS_HOLDOUT_COL0
     from geofire.synth.demo import generate_demo
 

@@ -48,8 +48,8 @@ def tuning_windows(world_seed: int = TUNE_SEED, layout_seed: int = 2) -> list[tu
 def probabilities(model: str, tta: bool = False, windows: list[tuple[int, float, float]] | None = None
                   ) -> list[tuple[np.ndarray, Any, Any]]:
     """(road probability, grid, truth graph) of every tuning window."""
-    from geofire.roads.infer import image_stretch, predict_array
     from geofire.roads.checkpoints import load_predictor
+    from geofire.roads.infer import image_stretch, predict_array
     from geofire.synth.uav_windows import render_window, window_truth
 
     pred = load_predictor(model, device="cpu", threads=2, tta=tta)

@@ -25,9 +25,9 @@ def test_bundled_weights_ship_and_load():
 
 @pytest.mark.slow
 def test_vegas_scores_bundled_and_classical():
+    from geofire.roads.checkpoints import load_predictor
     from geofire.roads.classical import ClassicalExtractor
     from geofire.roads.evaluate import evaluate_tile
-    from geofire.roads.checkpoints import load_predictor
     from geofire.roads.train import VEGAS_HOLDOUT_COL0
 
     r = evaluate_tile(IMG, GT, load_predictor("bundled", device="cpu"), holdout_col0=VEGAS_HOLDOUT_COL0)

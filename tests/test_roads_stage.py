@@ -41,8 +41,8 @@ def test_bundled_model_names(tmp_path):
     """`bundled` and `bundled-uav` name the shipped weights; the UAV model takes R, G, B, NIR, so
     an RGB ortho gets a clear error; an unknown name is a missing checkpoint."""
     from geofire.errors import ConfigError, InputDataError
-    from geofire.roads.pipeline import segment_ortho
     from geofire.roads.checkpoints import bundled_weights_path, load_model
+    from geofire.roads.pipeline import segment_ortho
     from geofire.stages.roads import _files
 
     vegas = str(DATA / "vegas" / "RGB-PanSharpen_AOI_2_Vegas_img0.tif")

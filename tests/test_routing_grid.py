@@ -4,7 +4,6 @@ inadmissibility of the paper's heuristic, and the dynamic (replanning) mode."""
 from __future__ import annotations
 
 import math
-
 from pathlib import Path
 
 import numpy as np

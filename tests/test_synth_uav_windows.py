@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString, box
 
-from geofire.synth import world as S
 from geofire.synth import uav_windows as W
+from geofire.synth import world as S
 
 DEMO_BOX = box(S.UAV_U0, S.UAV_V0, S.UAV_U0 + S.UAV_SIZE, S.UAV_V0 + S.UAV_SIZE)
 

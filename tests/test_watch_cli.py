@@ -102,14 +102,13 @@ def test_schedule_rejects_bad_interval(tmp_path, aoi_file, capsys):
 def test_schedule_unit_command_runs(tmp_path, aoi_file, monkeypatch, capsys, on_path):
     """The ExecStart a unit carries is a command that exists: run it (one watch round over an
     empty inbox), with and without the ``geofire`` script on PATH."""
+    import os
     import shlex
     import shutil
     import subprocess
     import sys
 
     from geofire.cli import watch as watch_commands
-
-    import os
 
     if on_path:  # the environment's own bin folder, where pip puts the script
         monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")

@@ -213,8 +213,8 @@ def _generate_into(root: Path, seed: int) -> dict[str, Any]:
     import geofire
     from geofire.grid import write_raster
     from geofire.synth import s2 as S2
-    from geofire.synth import world as S
     from geofire.synth import uav as U
+    from geofire.synth import world as S
     from geofire.synth.safe import write_safe
 
     world = S.World(seed)
