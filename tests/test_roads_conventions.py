@@ -52,9 +52,7 @@ def _assert_valid(G: nx.MultiDiGraph) -> None:
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("andorra.osm.pbf", marks=pytest.mark.xfail(
-        strict=True, reason="graph_from_lines keeps name=NaN for unnamed OSM ways (pandas str columns turn "
-                            "None into NaN); the conventions say an unnamed road has no 'name'")),
+    "andorra.osm.pbf",
     "EMSR408_AOI05_DEL_PRODUCT_transportationL.json.gz",
     "vegas/AOI_2_Vegas_img0.geojson",
 ])
@@ -82,8 +80,6 @@ def test_graph_from_lines_follows_the_conventions():
     _assert_valid(G)
 
 
-@pytest.mark.xfail(strict=True, reason="graph_from_lines keeps name=NaN for unnamed lines (pandas str columns "
-                                       "turn None into NaN); the conventions say an unnamed road has no 'name'")
 def test_graph_from_lines_leaves_name_off_unnamed_roads():
     G = vector_graph_from_lines(_lines(["Main Road", "Side Street", None, "Main Road"]))
     _assert_valid(G)

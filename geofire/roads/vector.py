@@ -548,7 +548,8 @@ def _line_attributes(lines: Any) -> dict[str, list[Any]]:
 
     return {
         "highway": [h if isinstance(h, str) else "road" for h in column("highway", "road")],
-        "name": column("name", None),
+        # pandas turns a missing name into NaN: an unnamed road has no name, not the text "nan"
+        "name": [None if _missing(v) or str(v).strip() == "" else str(v) for v in column("name", None)],
         "oneway": [int(o) for o in column("oneway", 0)],
         "maxspeed_mps": column("maxspeed_mps", np.nan),
         "bridge": [bool(b) for b in column("bridge", False)],
