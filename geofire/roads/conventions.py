@@ -308,12 +308,9 @@ def _positive(name: str, unit: str, where: list[Any], cols: _Columns, m: int,
     return _full(m, pos[good], arr[good])
 
 
-def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, y: np.ndarray,
-                 cols: _Columns, tol: float, rtol: float, out: list[GraphProblem]) -> None:
-    m = len(where)
-    glen = _check_geometry(where, u, v, x, y, cols, tol, out)
-
-    # length: required, > 0, matches the geometry
+def _check_length(where: list[Any], cols: _Columns, glen: np.ndarray, tol: float, rtol: float, m: int,
+                  out: list[GraphProblem]) -> np.ndarray:
+    """Check 'length' (required, > 0, matches the geometry length ``glen``); returns it per edge (m)."""
     pos, _ = cols.get("length")
     have = np.zeros(m, dtype=bool)
     have[pos] = True
@@ -324,8 +321,12 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
     for i in _idx(mism):
         out.append(GraphProblem("edge", where[i], "length", f"{length[i]:.6g} m differs from the geometry length "
                                 f"{glen[i]:.6g} m; recompute it from the geometry"))
+    return length
 
-    # speeds and the times derived from them
+
+def _check_times(where: list[Any], cols: _Columns, length: np.ndarray, rtol: float, m: int,
+                 out: list[GraphProblem]) -> None:
+    """Check the speeds (m/s) and the travel times (s) derived from them and ``length`` (m)."""
     speeds = {s: _positive(s, "m/s", where, cols, m, out) for s in _SPEED_ATTRS}
     for t, s in _TIME_ATTRS.items():
         tt = _positive(t, "s", where, cols, m, out)
@@ -335,7 +336,10 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
             out.append(GraphProblem("edge", where[i], t, f"{tt[i]:.6g} s is not length / {s} = {expect[i]:.6g} s; "
                                     "recompute it after changing a length or speed"))
 
-    # booleans
+
+def _check_flags(where: list[Any], cols: _Columns, m: int, out: list[GraphProblem]) -> dict[str, np.ndarray]:
+    """Check the boolean attributes; returns per attribute an int8 state per edge (-1 absent or not a
+    bool, 0 False, 1 True)."""
     flags: dict[str, np.ndarray] = {}
     for name in _BOOL_ATTRS:
         pos, vals = cols.get(name)
@@ -348,8 +352,12 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
         state = np.full(m, -1, dtype=np.int8)  # -1 absent or not a bool, 0 False, 1 True
         state[pos[isb]] = np.array([bool(val) for val, ok in zip(vals, isb, strict=True) if ok], dtype=np.int8)
         flags[name] = state
+    return flags
 
-    # twins of two-way roads
+
+def _check_twins(where: list[Any], u: np.ndarray, v: np.ndarray, flags: dict[str, np.ndarray],
+                 out: list[GraphProblem]) -> None:
+    """Check that 'reversed' and two-way ('oneway' False) edges have their v->u twin."""
     pairs = set(zip(u.tolist(), v.tolist(), strict=True))
     # (an edge with a non-bool 'reversed' counts as a forward copy: it has its own problem)
     forward = {(a, b) for a, b, r in zip(u.tolist(), v.tolist(), flags["reversed"].tolist(), strict=True) if r != 1}
@@ -362,7 +370,9 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
             out.append(GraphProblem("edge", where[i], "oneway", "is False but there is no v->u edge; a two-way "
                                     "road has one edge per direction"))
 
-    # text and ids
+
+def _check_texts(where: list[Any], cols: _Columns, out: list[GraphProblem]) -> None:
+    """Check the text attributes 'highway', 'name' and 'source'."""
     pos, vals = cols.get("highway")
     for j, val in enumerate(vals):
         if not isinstance(val, str) or not val.strip():
@@ -379,6 +389,10 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
     for j, val in enumerate(vals):
         if not isinstance(val, str):
             out.append(GraphProblem("edge", where[pos[j]], "source", f"{val!r} is not a str"))
+
+
+def _check_ids(where: list[Any], cols: _Columns, out: list[GraphProblem]) -> None:
+    """Check the integer 'layer' and the 'osmid' (an id, or a non-empty list of ids)."""
     pos, vals = cols.get("layer")
     for j, val in enumerate(vals):
         if not _is_int(val):
@@ -390,7 +404,9 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
             out.append(GraphProblem("edge", where[pos[j]], "osmid", f"{val!r} is not an id (int or str) or a "
                                     "non-empty list of ids"))
 
-    # NDVI and condition
+
+def _check_ndvi(where: list[Any], cols: _Columns, m: int, out: list[GraphProblem]) -> tuple[np.ndarray, np.ndarray]:
+    """Check the NDVI attributes; returns 'ndvi' per edge (NaN where absent or bad) and where it is valid."""
     ndvi = np.full(m, math.nan)
     has_ndvi = np.zeros(m, dtype=bool)
     for name in _NDVI_ATTRS:
@@ -403,6 +419,12 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
         if name == "ndvi":
             ndvi[pos[~bad]] = arr[~bad]
             has_ndvi[pos[~bad]] = True
+    return ndvi, has_ndvi
+
+
+def _check_condition(where: list[Any], cols: _Columns, ndvi: np.ndarray, has_ndvi: np.ndarray,
+                     out: list[GraphProblem]) -> None:
+    """Check 'condition': one of CONDITIONS, 'unknown' exactly where a valid 'ndvi' is NaN."""
     pos, vals = cols.get("condition")
     for j, val in enumerate(vals):
         i = int(pos[j])
@@ -412,6 +434,20 @@ def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, 
         elif has_ndvi[i] and (val == "unknown") != bool(np.isnan(ndvi[i])):
             out.append(GraphProblem("edge", where[i], "condition", f"{val!r} with ndvi {ndvi[i]!r}: the condition is "
                                     "'unknown' exactly where ndvi is NaN"))
+
+
+def _check_edges(where: list[Any], u: np.ndarray, v: np.ndarray, x: np.ndarray, y: np.ndarray,
+                 cols: _Columns, tol: float, rtol: float, out: list[GraphProblem]) -> None:
+    m = len(where)
+    glen = _check_geometry(where, u, v, x, y, cols, tol, out)
+    length = _check_length(where, cols, glen, tol, rtol, m, out)
+    _check_times(where, cols, length, rtol, m, out)
+    flags = _check_flags(where, cols, m, out)
+    _check_twins(where, u, v, flags, out)
+    _check_texts(where, cols, out)
+    _check_ids(where, cols, out)
+    ndvi, has_ndvi = _check_ndvi(where, cols, m, out)
+    _check_condition(where, cols, ndvi, has_ndvi, out)
 
 
 def _raise(problems: list[GraphProblem]) -> None:
