@@ -302,6 +302,102 @@ def _read_layer(path: Path, layer: str) -> tuple[Any, dict[str, str], dict[str, 
     return df, kinds, meta
 
 
+def _kind_of(kinds: dict[str, str], col: str, series: Any) -> str:
+    """Value kind of column ``col``: from the stored schema ``kinds``, else from the pandas dtype."""
+    if col in kinds:
+        return kinds[col]
+    dt = series.dtype
+    if dt.kind == "b":
+        return "bool"
+    if dt.kind in "iu":
+        return "int"
+    if dt.kind == "f":
+        return "float"
+    return "str"
+
+
+def _row_attrs(data: dict[str, list[Any]], ks: dict[str, str], i: int, gone: set[str]) -> dict[str, Any]:
+    """Decoded attributes of row ``i``: columns in ``gone`` and missing values are left out, except a
+    missing float, which is NaN."""
+    d: dict[str, Any] = {}
+    for c, vals in data.items():
+        if c in gone:
+            continue
+        val = vals[i]
+        if val is None or (isinstance(val, float) and math.isnan(val) and ks[c] != "float"):
+            if ks[c] == "float":
+                d[c] = float("nan")
+            continue
+        d[c] = _decode(ks[c], val)
+    return d
+
+
+def _rows(df: Any, kinds: dict[str, str], skip: set[str]) -> list[dict[str, Any]]:
+    """Attribute dicts of the layer's rows (columns in ``skip`` and the geometry left out); each has
+    ``"__gone__"``, the set of attributes recorded as absent."""
+    cols = [c for c in df.columns if c not in skip and c != "geometry"]
+    absent_col = df[_ABSENT].tolist() if _ABSENT in df.columns else [None] * len(df)
+    data = {c: df[c].tolist() for c in cols if c != _ABSENT}
+    ks = {c: _kind_of(kinds, c, df[c]) for c in data}
+    out = []
+    for i in range(len(df)):
+        a = absent_col[i]
+        gone = set(json.loads(a)) if isinstance(a, str) and a else set()
+        d = _row_attrs(data, ks, i, gone)
+        d["__gone__"] = gone
+        out.append(d)
+    return out
+
+
+def _require_columns(p: Path, ndf: Any, edf: Any) -> None:
+    """Raise InputDataError where the node or edge layer lacks a required column."""
+    for col in ("osmid",):
+        if col not in ndf.columns:
+            raise InputDataError(f"{p}: layer {NODE_LAYER!r} lacks the {col!r} column")
+    for col in ("u", "v"):
+        if col not in edf.columns:
+            raise InputDataError(f"{p}: layer {EDGE_LAYER!r} lacks the {col!r} column")
+
+
+def _graph_attrs(ndf: Any, nmeta: dict[str, str]) -> dict[str, Any]:
+    """Graph attributes: those stored in the node layer's metadata, else the layer's CRS as ``crs``."""
+    if _GRAPH_KEY in nmeta:
+        gm = json.loads(nmeta[_GRAPH_KEY], object_hook=_json_object_hook)
+        graph: dict[str, Any] = gm.get("graph", {})
+        if gm.get("crs_kind") == "pyproj":
+            from pyproj import CRS
+
+            graph["crs"] = CRS.from_wkt(graph["crs"])
+        return graph
+    crs = ndf.crs
+    return {"crs": crs.to_string()} if crs is not None else {}
+
+
+def _add_edges(G: nx.MultiDiGraph, edf: Any, ekinds: dict[str, str]) -> None:
+    """Add the edge layer's rows to ``G`` (a single-part MultiLineString becomes a LineString; a
+    missing length, not recorded as absent, is computed from the geometry)."""
+    import shapely
+
+    uk = _kind_of(ekinds, "u", edf["u"])
+    kk = _kind_of(ekinds, "key", edf["key"]) if "key" in edf.columns else "int"
+    us = edf["u"].tolist()
+    vs = edf["v"].tolist()
+    keys = edf["key"].tolist() if "key" in edf.columns else [None] * len(edf)
+    geoms = edf.geometry.values
+    for i, d in enumerate(_rows(edf, ekinds, {"u", "v", "key"})):
+        gone = d.pop("__gone__")
+        if "geometry" not in gone and geoms[i] is not None:
+            g = geoms[i]
+            if g.geom_type == "MultiLineString" and len(g.geoms) == 1:
+                g = g.geoms[0]
+            d["geometry"] = g
+        if "length" not in d and "length" not in gone and "geometry" in d:
+            d["length"] = float(shapely.length(d["geometry"]))
+        u, v = _decode(uk, us[i]), _decode(uk, vs[i])
+        key = _decode(kk, keys[i]) if keys[i] is not None else None
+        G.add_edge(u, v, key=key, **d)
+
+
 def read_graph(path: str | os.PathLike[str]) -> nx.MultiDiGraph:
     """Read a road graph GeoPackage written by :func:`write_graph` (or any GeoPackage with
     ``road_nodes`` [osmid, x, y] and ``road_edges`` [u, v, key, geometry] layers).
@@ -322,91 +418,21 @@ def read_graph(path: str | os.PathLike[str]) -> nx.MultiDiGraph:
     InputDataError
         If the file is missing or lacks a layer or a required column.
     """
-    import shapely
-
     p = Path(path)
     if not p.exists():
         raise InputDataError(f"{p}: road graph file not found")
     ndf, nkinds, nmeta = _read_layer(p, NODE_LAYER)
     edf, ekinds, _ = _read_layer(p, EDGE_LAYER)
-    for col in ("osmid",):
-        if col not in ndf.columns:
-            raise InputDataError(f"{p}: layer {NODE_LAYER!r} lacks the {col!r} column")
-    for col in ("u", "v"):
-        if col not in edf.columns:
-            raise InputDataError(f"{p}: layer {EDGE_LAYER!r} lacks the {col!r} column")
+    _require_columns(p, ndf, edf)
 
     G = nx.MultiDiGraph()
-    if _GRAPH_KEY in nmeta:
-        gm = json.loads(nmeta[_GRAPH_KEY], object_hook=_json_object_hook)
-        graph = gm.get("graph", {})
-        if gm.get("crs_kind") == "pyproj":
-            from pyproj import CRS
+    G.graph.update(_graph_attrs(ndf, nmeta))
 
-            graph["crs"] = CRS.from_wkt(graph["crs"])
-        G.graph.update(graph)
-    else:
-        crs = ndf.crs
-        if crs is not None:
-            G.graph["crs"] = crs.to_string()
-
-    def kind_of(kinds: dict[str, str], col: str, series: Any) -> str:
-        if col in kinds:
-            return kinds[col]
-        dt = series.dtype
-        if dt.kind == "b":
-            return "bool"
-        if dt.kind in "iu":
-            return "int"
-        if dt.kind == "f":
-            return "float"
-        return "str"
-
-    def rows(df: Any, kinds: dict[str, str], skip: set[str]) -> list[dict[str, Any]]:
-        cols = [c for c in df.columns if c not in skip and c != "geometry"]
-        absent_col = df[_ABSENT].tolist() if _ABSENT in df.columns else [None] * len(df)
-        data = {c: df[c].tolist() for c in cols if c != _ABSENT}
-        ks = {c: kind_of(kinds, c, df[c]) for c in data}
-        out = []
-        for i in range(len(df)):
-            a = absent_col[i]
-            gone = set(json.loads(a)) if isinstance(a, str) and a else set()
-            d: dict[str, Any] = {}
-            for c, vals in data.items():
-                if c in gone:
-                    continue
-                val = vals[i]
-                if val is None or (isinstance(val, float) and math.isnan(val) and ks[c] != "float"):
-                    if ks[c] == "float":
-                        d[c] = float("nan")
-                    continue
-                d[c] = _decode(ks[c], val)
-            d["__gone__"] = gone
-            out.append(d)
-        return out
-
-    idk = kind_of(nkinds, "osmid", ndf["osmid"])
-    for osmid, d in zip(ndf["osmid"].tolist(), rows(ndf, nkinds, {"osmid"}), strict=True):
+    idk = _kind_of(nkinds, "osmid", ndf["osmid"])
+    for osmid, d in zip(ndf["osmid"].tolist(), _rows(ndf, nkinds, {"osmid"}), strict=True):
         d.pop("__gone__")
         G.add_node(_decode(idk, osmid), **d)
 
-    uk = kind_of(ekinds, "u", edf["u"])
-    kk = kind_of(ekinds, "key", edf["key"]) if "key" in edf.columns else "int"
-    us = edf["u"].tolist()
-    vs = edf["v"].tolist()
-    keys = edf["key"].tolist() if "key" in edf.columns else [None] * len(edf)
-    geoms = edf.geometry.values
-    for i, d in enumerate(rows(edf, ekinds, {"u", "v", "key"})):
-        gone = d.pop("__gone__")
-        if "geometry" not in gone and geoms[i] is not None:
-            g = geoms[i]
-            if g.geom_type == "MultiLineString" and len(g.geoms) == 1:
-                g = g.geoms[0]
-            d["geometry"] = g
-        if "length" not in d and "length" not in gone and "geometry" in d:
-            d["length"] = float(shapely.length(d["geometry"]))
-        u, v = _decode(uk, us[i]), _decode(uk, vs[i])
-        key = _decode(kk, keys[i]) if keys[i] is not None else None
-        G.add_edge(u, v, key=key, **d)
+    _add_edges(G, edf, ekinds)
     log.info("read road graph (%d nodes, %d edges) from %s", G.number_of_nodes(), G.number_of_edges(), p)
     return G
