@@ -291,6 +291,129 @@ def _ceil32(n: int) -> int:
     return max(32, int(math.ceil(n / 32)) * 32)
 
 
+def _training_items(sources: Sequence[Any], source_weights: Sequence[float] | None, in_channels: int,
+                    stretch: bool) -> tuple[list[_Item], np.ndarray]:
+    """Items of all ``sources`` (checked against ``in_channels``, stretched if ``stretch``) and
+    their sampling weights (each source's weight shared among its items, normalised to sum 1)."""
+    from geofire.roads.infer import image_stretch
+
+    items: list[_Item] = []
+    w_items: list[float] = []
+    sw = list(source_weights) if source_weights is not None else [1.0] * len(sources)
+    if len(sw) != len(sources):
+        raise ConfigError(f"source_weights has {len(sw)} entries for {len(sources)} sources")
+    for src, w in zip(sources, sw, strict=True):
+        its = src.items()
+        for it in its:
+            if it.image.shape[0] != in_channels:
+                raise InputDataError(f"{src}: images have {it.image.shape[0]} bands, the model takes {in_channels}")
+            if min(it.image.shape[1:]) < 32:
+                raise InputDataError(f"{src}: an image is smaller than 32 px")
+        if stretch:
+            for it in its:
+                it.image = image_stretch(it.image)
+        items += its
+        w_items += [w / len(its)] * len(its)
+    weights = np.asarray(w_items, dtype=np.float64)
+    weights /= weights.sum()
+    return items, weights
+
+
+def _validation_items(val_sources: Sequence[Any], stretch: bool) -> list[_Item]:
+    """Items of all ``val_sources``, stretched if ``stretch``."""
+    from geofire.roads.infer import image_stretch
+
+    val = [it for s in val_sources for it in s.items()]
+    if stretch:
+        for it in val:
+            it.image = image_stretch(it.image)
+    return val
+
+
+def _resume_state(last_p: Path, model: Any, opt: Any, rng: np.random.Generator, device: str) -> dict[str, Any]:
+    """Load model, optimiser and random states from the checkpoint ``last_p``; returns its train state."""
+    import torch
+
+    ck = torch.load(last_p, map_location=device, weights_only=False)
+    model.load_state_dict(ck["state_dict"])
+    opt.load_state_dict(ck["optimizer"])
+    state: dict[str, Any] = ck["train_state"]
+    rng.bit_generator.state = ck["numpy_rng"]
+    torch.set_rng_state(ck["torch_rng"])
+    log.info("resumed from %s at epoch %d", last_p, state["epoch"])
+    return state
+
+
+def _train_epoch(model: Any, opt: Any, items: list[_Item], weights: np.ndarray, rng: np.random.Generator, *,
+                 steps: int, batch_size: int, crop: int, scale_range: tuple[float, float], device: str) -> float:
+    """Run ``steps`` optimiser steps on random crops; returns the mean training loss."""
+    import torch
+
+    tl = 0.0
+    for _ in range(steps):
+        xs, ys = zip(*(_sample(items, weights, crop, rng, scale_range) for _ in range(batch_size)), strict=True)
+        x = torch.from_numpy(np.stack(xs)).to(device) / 255.0 * 3.2 - 1.6
+        y = torch.from_numpy(np.stack(ys))[:, None].to(device)
+        opt.zero_grad(set_to_none=True)
+        loss = dice_bce_loss(model(x), y)
+        loss.backward()
+        opt.step()
+        tl += float(loss.detach())
+    return tl / steps
+
+
+def _update_schedule(model: Any, opt: Any, state: dict[str, Any], rec: dict[str, float], score: float,
+                     best_p: Path, patience: int, device: str) -> None:
+    """Save ``best_p`` on an improvement of ``score``; after more than ``patience`` epochs without
+    one, reload the best weights and divide the learning rate by 5 (updates ``state`` in place)."""
+    import torch
+
+    ep = rec["epoch"]
+    if score > state["best"] + 1e-6:
+        state["best"] = score
+        state["no_improve"] = 0
+        save_checkpoint(best_p, model, extra={"epoch": ep, "score": score, "history": state["history"] + [rec]})
+    else:
+        state["no_improve"] += 1
+    if state["no_improve"] > patience:
+        # reference schedule: reload the best weights, lr / 5
+        ck = torch.load(best_p, map_location=device, weights_only=False)
+        model.load_state_dict(ck["state_dict"])
+        state["lr"] /= 5.0
+        for g in opt.param_groups:
+            g["lr"] = state["lr"]
+        state["no_improve"] = 0
+        log.info("epoch %d: no improvement for %d epochs; reloaded best, lr -> %.2e", ep, patience + 1, state["lr"])
+
+
+def _save_last(last_p: Path, model: Any, opt: Any, state: dict[str, Any], rng: np.random.Generator) -> None:
+    """Write the resumable checkpoint (weights, optimiser, train state, random states) to ``last_p``."""
+    import torch
+
+    from geofire.grid import atomic_output
+
+    with atomic_output(last_p) as tmp:
+        torch.save({"state_dict": model.state_dict(), "optimizer": opt.state_dict(), "train_state": state,
+                    "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                    "format": "geofire-roads-1", **model.config()}, tmp)
+
+
+def _should_stop(state: dict[str, Any], ep: int, min_lr: float, t0: float, c0: float, time_limit_s: float | None,
+                 cpu_time_limit_s: float | None) -> bool:
+    """Whether training stops after epoch ``ep``: the learning rate below ``min_lr`` or a wall-clock /
+    CPU time limit (s) passed since ``t0`` / ``c0``."""
+    if state["lr"] < min_lr:
+        log.info("lr below %.1e: stopping", min_lr)
+        return True
+    if time_limit_s is not None and time.time() - t0 > time_limit_s:
+        log.info("time limit reached after epoch %d", ep)
+        return True
+    if cpu_time_limit_s is not None and time.process_time() - c0 > cpu_time_limit_s:
+        log.info("CPU time limit reached after epoch %d", ep)
+        return True
+    return False
+
+
 def train(
     sources: Sequence[Any],
     out_dir: str | os.PathLike[str],
@@ -329,7 +452,6 @@ def train(
     """
     import torch
 
-    from geofire.roads.infer import image_stretch
     from geofire.roads.networks import build_model, load_state_dict_compat
 
     if not sources:
@@ -340,29 +462,8 @@ def train(
         torch.set_num_threads(int(threads))
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    items: list[_Item] = []
-    w_items: list[float] = []
-    sw = list(source_weights) if source_weights is not None else [1.0] * len(sources)
-    if len(sw) != len(sources):
-        raise ConfigError(f"source_weights has {len(sw)} entries for {len(sources)} sources")
-    for src, w in zip(sources, sw, strict=True):
-        its = src.items()
-        for it in its:
-            if it.image.shape[0] != in_channels:
-                raise InputDataError(f"{src}: images have {it.image.shape[0]} bands, the model takes {in_channels}")
-            if min(it.image.shape[1:]) < 32:
-                raise InputDataError(f"{src}: an image is smaller than 32 px")
-        if stretch:
-            for it in its:
-                it.image = image_stretch(it.image)
-        items += its
-        w_items += [w / len(its)] * len(its)
-    weights = np.asarray(w_items, dtype=np.float64)
-    weights /= weights.sum()
-    val = [it for s in val_sources for it in s.items()]
-    if stretch:
-        for it in val:
-            it.image = image_stretch(it.image)
+    items, weights = _training_items(sources, source_weights, in_channels, stretch)
+    val = _validation_items(val_sources, stretch)
 
     model = build_model(arch, in_channels).to(device)
     if init_weights:
@@ -373,30 +474,15 @@ def train(
     last_p, best_p = out / "last.pt", out / "best.pt"
     state: dict[str, Any] = {"epoch": 0, "lr": lr, "best": -math.inf, "no_improve": 0, "history": []}
     if resume and last_p.exists():
-        ck = torch.load(last_p, map_location=device, weights_only=False)
-        model.load_state_dict(ck["state_dict"])
-        opt.load_state_dict(ck["optimizer"])
-        state = ck["train_state"]
-        rng.bit_generator.state = ck["numpy_rng"]
-        torch.set_rng_state(ck["torch_rng"])
-        log.info("resumed from %s at epoch %d", last_p, state["epoch"])
+        state = _resume_state(last_p, model, opt, rng, device)
     t0 = time.time()
     c0 = time.process_time()
     model.train()
     while state["epoch"] < epochs:
         ep = state["epoch"] + 1
-        tl = 0.0
         te = time.time()
-        for _ in range(steps_per_epoch):
-            xs, ys = zip(*(_sample(items, weights, crop, rng, scale_range) for _ in range(batch_size)), strict=True)
-            x = torch.from_numpy(np.stack(xs)).to(device) / 255.0 * 3.2 - 1.6
-            y = torch.from_numpy(np.stack(ys))[:, None].to(device)
-            opt.zero_grad(set_to_none=True)
-            loss = dice_bce_loss(model(x), y)
-            loss.backward()
-            opt.step()
-            tl += float(loss.detach())
-        tl /= steps_per_epoch
+        tl = _train_epoch(model, opt, items, weights, rng, steps=steps_per_epoch, batch_size=batch_size,
+                          crop=crop, scale_range=scale_range, device=device)
         rec: dict[str, float] = {"epoch": ep, "train_loss": tl, "lr": state["lr"], "seconds": time.time() - te}
         if val:
             model.eval()
@@ -404,41 +490,14 @@ def train(
             score = rec["val_iou"]
         else:
             score = -tl
-        improved = score > state["best"] + 1e-6
-        if improved:
-            state["best"] = score
-            state["no_improve"] = 0
-            save_checkpoint(best_p, model, extra={"epoch": ep, "score": score, "history": state["history"] + [rec]})
-        else:
-            state["no_improve"] += 1
-        if state["no_improve"] > patience:
-            # reference schedule: reload the best weights, lr / 5
-            ck = torch.load(best_p, map_location=device, weights_only=False)
-            model.load_state_dict(ck["state_dict"])
-            state["lr"] /= 5.0
-            for g in opt.param_groups:
-                g["lr"] = state["lr"]
-            state["no_improve"] = 0
-            log.info("epoch %d: no improvement for %d epochs; reloaded best, lr -> %.2e", ep, patience + 1, state["lr"])
+        _update_schedule(model, opt, state, rec, score, best_p, patience, device)
         state["epoch"] = ep
         state["history"].append(rec)
         log.info("epoch %d: %s", ep, json.dumps(rec))
         if progress:
             progress(rec)
-        from geofire.grid import atomic_output
-
-        with atomic_output(last_p) as tmp:
-            torch.save({"state_dict": model.state_dict(), "optimizer": opt.state_dict(), "train_state": state,
-                        "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
-                        "format": "geofire-roads-1", **model.config()}, tmp)
-        if state["lr"] < min_lr:
-            log.info("lr below %.1e: stopping", min_lr)
-            break
-        if time_limit_s is not None and time.time() - t0 > time_limit_s:
-            log.info("time limit reached after epoch %d", ep)
-            break
-        if cpu_time_limit_s is not None and time.process_time() - c0 > cpu_time_limit_s:
-            log.info("CPU time limit reached after epoch %d", ep)
+        _save_last(last_p, model, opt, state, rng)
+        if _should_stop(state, ep, min_lr, t0, c0, time_limit_s, cpu_time_limit_s):
             break
     return TrainResult(best_p, last_p, state["history"], state["best"])
 
