@@ -387,6 +387,87 @@ def _bridge_gaps(G: nx.MultiGraph, gap_m: float, angle_deg: float) -> int:
     return added
 
 
+def _ray_meets(line: Any, ray: Any, p: np.ndarray, d: np.ndarray, join_m: float,
+               cos_max: float) -> np.ndarray | None:
+    """Where the dead end at ``p`` (outward unit direction ``d``) meets ``line``: the nearest
+    crossing of the ``ray``, else the nearest point of the line when within ``join_m`` and within
+    the angle of cosine ``cos_max`` of the ray; None otherwise."""
+    from shapely.geometry import Point
+    from shapely.ops import nearest_points
+
+    hit = line.intersection(ray)
+    if not hit.is_empty:
+        return min((np.asarray(g.coords[0]) for g in getattr(hit, "geoms", [hit])),
+                   key=lambda c: float(np.hypot(*(c - p))))
+    q = np.asarray(nearest_points(line, Point(p))[0].coords[0])
+    off = q - p
+    L0 = float(np.hypot(*off))
+    if L0 == 0 or L0 > join_m or (off / L0) @ d < cos_max:
+        return None
+    return q
+
+
+def _nearest_join(G: nx.MultiGraph, n: Any, keys: list[tuple[Any, Any, Any]], lines: list[Any], tree: Any,
+                  join_m: float, cos_max: float) -> tuple[float, int, np.ndarray, np.ndarray] | None:
+    """The closest road the dead end ``n`` can be joined to: (gap length, index into ``keys``,
+    meeting point, end point), or None."""
+    import shapely
+    from shapely.geometry import Point
+
+    d = _end_direction(G, n, max(join_m, 10.0))
+    if d is None:
+        return None
+    p = np.array([G.nodes[n]["x"], G.nodes[n]["y"]])
+    (eu, ev, ek), = G.edges(n, keys=True)
+    ray = shapely.linestrings([p, p + d * join_m])
+    best: tuple[float, int, np.ndarray] | None = None
+    for i in tree.query(Point(p).buffer(join_m)):
+        u, v, k = keys[i]
+        if {u, v} == {eu, ev} and k == ek:
+            continue
+        q = _ray_meets(lines[i], ray, p, d, join_m, cos_max)
+        if q is None:
+            continue
+        L = float(np.hypot(*(q - p)))
+        if L > 0 and (best is None or L < best[0]):
+            best = (L, int(i), q)
+    if best is None:
+        return None
+    return (*best, p)
+
+
+def _split_at_joins(G: nx.MultiGraph, key: tuple[Any, Any, Any], line: Any,
+                    todo: list[tuple[float, Any, np.ndarray]]) -> None:
+    """Join the dead ends ``todo`` ((position along the line, node, point)) to the edge ``key``
+    (geometry ``line``), splitting it where they meet it between its nodes."""
+    from shapely.ops import substring
+
+    u, v, k = key
+    cut = [0.0]
+    ends_at: list[Any] = [u]
+    for s_at, n, p in sorted(todo, key=lambda t: t[0]):
+        # meets the road at one of its nodes, or where an earlier join already put one
+        at_node = (u if s_at <= 1e-6 else v if s_at >= line.length - 1e-6
+                   else ends_at[-1] if len(cut) > 1 and s_at - cut[-1] < 1e-6 else None)
+        if at_node is not None:
+            G.add_edge(n, at_node, coords=np.vstack([p, [G.nodes[at_node]["x"], G.nodes[at_node]["y"]]]),
+                       bridged=True)
+            continue
+        new = ("join", n)
+        q = line.interpolate(s_at)
+        G.add_node(new, x=float(q.x), y=float(q.y))
+        G.add_edge(n, new, coords=np.array([p, [q.x, q.y]]), bridged=True)
+        cut.append(s_at)
+        ends_at.append(new)
+    if len(cut) == 1:
+        return
+    G.remove_edge(u, v, k)
+    cut.append(float(line.length))
+    ends_at.append(v)
+    for j in range(len(cut) - 1):
+        G.add_edge(ends_at[j], ends_at[j + 1], coords=np.asarray(substring(line, cut[j], cut[j + 1]).coords))
+
+
 def _join_dead_ends(G: nx.MultiGraph, join_m: float, angle_deg: float) -> int:
     """T-junction gaps: a dead end whose outward direction meets another road within
     ``join_m`` (the ray itself, or the nearest point of that road when it lies within
@@ -397,7 +478,6 @@ def _join_dead_ends(G: nx.MultiGraph, join_m: float, angle_deg: float) -> int:
         return 0
     import shapely
     from shapely.geometry import Point
-    from shapely.ops import nearest_points, substring
 
     ends = [n for n in G.nodes if G.degree(n) == 1]
     if not ends:
@@ -410,63 +490,16 @@ def _join_dead_ends(G: nx.MultiGraph, join_m: float, angle_deg: float) -> int:
     cos_max = math.cos(math.radians(angle_deg))
     joins: dict[int, list[tuple[float, Any, np.ndarray]]] = {}
     for n in ends:
-        d = _end_direction(G, n, max(join_m, 10.0))
-        if d is None:
-            continue
-        p = np.array([G.nodes[n]["x"], G.nodes[n]["y"]])
-        (eu, ev, ek), = G.edges(n, keys=True)
-        ray = shapely.linestrings([p, p + d * join_m])
-        best: tuple[float, int, np.ndarray] | None = None
-        for i in tree.query(Point(p).buffer(join_m)):
-            u, v, k = keys[i]
-            if {u, v} == {eu, ev} and k == ek:
-                continue
-            hit = lines[i].intersection(ray)
-            if not hit.is_empty:
-                q = min((np.asarray(g.coords[0]) for g in getattr(hit, "geoms", [hit])),
-                        key=lambda c: float(np.hypot(*(c - p))))
-            else:
-                q = np.asarray(nearest_points(lines[i], Point(p))[0].coords[0])
-                off = q - p
-                L0 = float(np.hypot(*off))
-                if L0 == 0 or L0 > join_m or (off / L0) @ d < cos_max:
-                    continue
-            L = float(np.hypot(*(q - p)))
-            if L > 0 and (best is None or L < best[0]):
-                best = (L, int(i), q)
+        best = _nearest_join(G, n, keys, lines, tree, join_m, cos_max)
         if best is None:
             continue
-        L, i, q = best
+        L, i, q, p = best
         near = nx.single_source_dijkstra_path_length(G, n, cutoff=3 * L, weight="_w")
         if keys[i][0] in near or keys[i][1] in near:
             continue
         joins.setdefault(i, []).append((float(lines[i].project(Point(q))), n, p))
     for i, todo in joins.items():
-        u, v, k = keys[i]
-        line = lines[i]
-        cut = [0.0]
-        ends_at: list[Any] = [u]
-        for s_at, n, p in sorted(todo, key=lambda t: t[0]):
-            # meets the road at one of its nodes, or where an earlier join already put one
-            at_node = (u if s_at <= 1e-6 else v if s_at >= line.length - 1e-6
-                       else ends_at[-1] if len(cut) > 1 and s_at - cut[-1] < 1e-6 else None)
-            if at_node is not None:
-                G.add_edge(n, at_node, coords=np.vstack([p, [G.nodes[at_node]["x"], G.nodes[at_node]["y"]]]),
-                           bridged=True)
-                continue
-            new = ("join", n)
-            q = line.interpolate(s_at)
-            G.add_node(new, x=float(q.x), y=float(q.y))
-            G.add_edge(n, new, coords=np.array([p, [q.x, q.y]]), bridged=True)
-            cut.append(s_at)
-            ends_at.append(new)
-        if len(cut) == 1:
-            continue
-        G.remove_edge(u, v, k)
-        cut.append(float(line.length))
-        ends_at.append(v)
-        for j in range(len(cut) - 1):
-            G.add_edge(ends_at[j], ends_at[j + 1], coords=np.asarray(substring(line, cut[j], cut[j + 1]).coords))
+        _split_at_joins(G, keys[i], lines[i], todo)
     for *_, d in G.edges(data=True):
         d.pop("_w", None)
     return sum(len(t) for t in joins.values())
