@@ -60,62 +60,101 @@ def _local_asset(href: str) -> Path | None:
     return Path(href)
 
 
-def scan_static_catalog(catalog: Path, *, settle_s: float = 30.0, now: float | None = None,
-                        source: str | None = None) -> tuple[list[Scene], list[PendingScene]]:
-    """Every item reachable from a static catalog (``catalog.json`` or ``collection.json``)."""
+def _catalog_items(catalog: Path, label: str) -> list[Any] | PendingScene:
+    """The items of the static catalog (or the single item) at ``catalog``, or a PendingScene
+    while it cannot be read (a catalog being rewritten in place reads as truncated JSON)."""
     import pystac
 
+    try:
+        root = pystac.read_file(os.fspath(catalog))
+    except (OSError, ValueError, pystac.STACError) as exc:
+        # a catalog being rewritten in place reads as truncated JSON: try again next round
+        return PendingScene(catalog, f"catalog not readable yet ({exc})", label)
+    if isinstance(root, pystac.Item):
+        return [root]
+    if isinstance(root, pystac.Catalog):
+        try:
+            return list(root.get_items(recursive=True))
+        except (OSError, ValueError, pystac.STACError) as exc:
+            return PendingScene(catalog, f"catalog not readable yet ({exc})", label)
+    raise InputDataError(f"{catalog}: not a STAC catalog, collection or item")
+
+
+def _asset_files(item: Any, files: list[Path]) -> str | None:
+    """Add the item's local asset files to ``files`` (a folder asset with all its files); returns why
+    the item must wait (an asset partial or not there yet), or None."""
+    for name, asset in item.assets.items():
+        local = _local_asset(asset.get_absolute_href() or asset.href)
+        if local is None:
+            continue
+        if is_partial_name(local.name):
+            return f"asset {name} has a partial name ({local.name})"
+        if not local.exists():
+            return f"asset {name} not there yet ({local})"
+        if local.is_dir():  # e.g. a .SAFE folder as one asset
+            files += [local, *(q for q in local.rglob("*") if q.is_file())]
+            bad = next((q for q in files if is_partial_name(q.name)), None)
+            if bad is not None:
+                return f"asset {name} contains a partial file {bad.name}"
+        else:
+            files.append(local)
+    return None
+
+
+def _unsettled(files: list[Path], now: float, settle_s: float) -> str | None:
+    """Why the item must wait when one of its ``files`` changed less than ``settle_s`` (s) before
+    ``now`` (epoch s), or None."""
+    try:
+        newest = max(p.stat().st_mtime for p in files) if files else now - settle_s
+    except OSError:
+        newest = now
+    if now - newest < settle_s:
+        return f"modified {now - newest:.0f} s ago (settle time {settle_s:g} s)"
+    return None
+
+
+def scan_static_catalog(catalog: Path, *, settle_s: float = 30.0, now: float | None = None,
+                        source: str | None = None) -> tuple[list[Scene], list[PendingScene]]:
+    """Every item reachable from a static catalog (``catalog.json`` or ``collection.json``).
+
+    Parameters
+    ----------
+    catalog : Path
+        A static STAC catalog, collection or item file.
+    settle_s : float
+        An item waits until its files are unchanged for this long (s).
+    now : float or None
+        The current time (epoch s); None: the clock.
+    source : str or None
+        The scenes' source label; None: ``stac:<catalog>``.
+
+    Returns
+    -------
+    tuple of (list of Scene, list of PendingScene)
+        The items ready to process, and those that wait (with the reason).
+
+    Raises
+    ------
+    InputDataError
+        If the catalog does not exist or is not a STAC catalog, collection or item.
+    """
     catalog = Path(catalog)
     label = source or f"stac:{catalog}"
     now = time.time() if now is None else now
     if not catalog.exists():
         raise InputDataError(f"STAC catalog {catalog} does not exist (fix watch.stac_catalog)")
-    try:
-        root = pystac.read_file(os.fspath(catalog))
-    except (OSError, ValueError, pystac.STACError) as exc:
-        # a catalog being rewritten in place reads as truncated JSON: try again next round
-        return [], [PendingScene(catalog, f"catalog not readable yet ({exc})", label)]
-    if isinstance(root, pystac.Item):
-        items = [root]
-    elif isinstance(root, pystac.Catalog):
-        items = []
-        try:
-            items = list(root.get_items(recursive=True))
-        except (OSError, ValueError, pystac.STACError) as exc:
-            return [], [PendingScene(catalog, f"catalog not readable yet ({exc})", label)]
-    else:
-        raise InputDataError(f"{catalog}: not a STAC catalog, collection or item")
+    items = _catalog_items(catalog, label)
+    if isinstance(items, PendingScene):
+        return [], [items]
     scenes: list[Scene] = []
     pending: list[PendingScene] = []
     for item in items:
         href = item.get_self_href()
         path = Path(href) if href else catalog
         files = [path] if path.exists() else []
-        reason = None
-        for name, asset in item.assets.items():
-            local = _local_asset(asset.get_absolute_href() or asset.href)
-            if local is None:
-                continue
-            if is_partial_name(local.name):
-                reason = f"asset {name} has a partial name ({local.name})"
-            elif not local.exists():
-                reason = f"asset {name} not there yet ({local})"
-            elif local.is_dir():  # e.g. a .SAFE folder as one asset
-                files += [local, *(q for q in local.rglob("*") if q.is_file())]
-                bad = next((q for q in files if is_partial_name(q.name)), None)
-                if bad is not None:
-                    reason = f"asset {name} contains a partial file {bad.name}"
-            else:
-                files.append(local)
-            if reason:
-                break
+        reason = _asset_files(item, files)
         if reason is None:
-            try:
-                newest = max(p.stat().st_mtime for p in files) if files else now - settle_s
-            except OSError:
-                newest = now
-            if now - newest < settle_s:
-                reason = f"modified {now - newest:.0f} s ago (settle time {settle_s:g} s)"
+            reason = _unsettled(files, now, settle_s)
         if reason:
             pending.append(PendingScene(path, f"item {item.id}: {reason}", label))
             continue
