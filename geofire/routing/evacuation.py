@@ -441,28 +441,47 @@ class RoutePlanner:
         return self._oriented_geoms()[s]
 
     # ---- queries --------------------------------------------------------------------------
-    def _prepare(self, starts: Sequence[Place], shelters: Sequence[Place]) -> _Query:
+    def _extra_edge(self, src: int, dst: int, s: int, d0: float, d1: float,
+                    reverse: bool) -> tuple[int, int, float, float, Any, float, int]:
+        """Edge from src to dst along slot s between distances d0 < d1 (m) of its geometry;
+        ``reverse``: travel from d1 to d0 along the twin slot. Returns (src, dst, travel time s,
+        closing time s, geometry, length m, base slot)."""
         import shapely
         from shapely.ops import substring
 
+        L = self._geom(s).length
+        seg = substring(self._geom(s), d0, d1)
+        if reverse:
+            seg = shapely.reverse(seg)
+        tt = self.tt[int(self.twin[s]) if reverse else s] * (d1 - d0) / L if L > 0 else 0.0
+        return (src, dst, float(tt), self._part_closes(seg), seg, float(seg.length), self._base(s))
+
+    def _same_piece_extras(self, sv: int, sn: Snap, L: float, d: float, shelter_snaps: Sequence[Snap],
+                           shelter_nodes: Sequence[int]) -> list[tuple[int, int, float, float, Any, float, int]]:
+        """Direct edges from the virtual start ``sv`` (snapped at ``d`` m along a slot of length ``L``)
+        to the shelters snapped on the same road piece."""
+        out = []
+        for gi, gs in enumerate(shelter_snaps):
+            if gs.node >= 0:
+                continue
+            if gs.slot == sn.slot:
+                dg = gs.frac * L
+            elif gs.slot == sn.twin:
+                dg = (1.0 - gs.frac) * L
+            else:
+                continue
+            if dg >= d:
+                out.append(self._extra_edge(sv, shelter_nodes[gi], sn.slot, d, dg, reverse=False))
+            elif sn.twin >= 0:
+                out.append(self._extra_edge(sv, shelter_nodes[gi], sn.slot, dg, d, reverse=True))
+        return out
+
+    def _prepare(self, starts: Sequence[Place], shelters: Sequence[Place]) -> _Query:
         csr = self.csr
         n = csr.n_nodes
         vx: list[float] = []
         vy: list[float] = []
         ex: list[tuple[int, int, float, float, Any, float, int]] = []
-
-        def part(s: int, d0: float, d1: float) -> Any:
-            return substring(self._geom(s), d0, d1)
-
-        def add_extra(src: int, dst: int, s: int, d0: float, d1: float, reverse: bool) -> None:
-            """Edge from src to dst along slot s between distances d0 < d1 of its geometry;
-            ``reverse``: travel from d1 to d0 along the twin slot."""
-            L = self._geom(s).length
-            seg = part(s, d0, d1)
-            if reverse:
-                seg = shapely.reverse(seg)
-            tt = self.tt[int(self.twin[s]) if reverse else s] * (d1 - d0) / L if L > 0 else 0.0
-            ex.append((src, dst, float(tt), self._part_closes(seg), seg, float(seg.length), self._base(s)))
 
         def add_virtual(sn: Snap) -> tuple[int, float, float]:
             """A virtual node at a snapped point: its index, its slot's length and its distance
@@ -481,9 +500,9 @@ class RoutePlanner:
                 shelter_nodes.append(sn.node)
                 continue
             g, L, d = add_virtual(sn)
-            add_extra(int(csr.tails[sn.slot]), g, sn.slot, 0.0, d, reverse=False)
+            ex.append(self._extra_edge(int(csr.tails[sn.slot]), g, sn.slot, 0.0, d, reverse=False))
             if sn.twin >= 0:
-                add_extra(int(csr.heads[sn.slot]), g, sn.slot, d, L, reverse=True)
+                ex.append(self._extra_edge(int(csr.heads[sn.slot]), g, sn.slot, d, L, reverse=True))
             shelter_nodes.append(g)
         start_nodes: list[int] = []
         for sn in start_snaps:
@@ -491,23 +510,11 @@ class RoutePlanner:
                 start_nodes.append(sn.node)
                 continue
             sv, L, d = add_virtual(sn)
-            add_extra(sv, int(csr.heads[sn.slot]), sn.slot, d, L, reverse=False)
+            ex.append(self._extra_edge(sv, int(csr.heads[sn.slot]), sn.slot, d, L, reverse=False))
             if sn.twin >= 0:
-                add_extra(sv, int(csr.tails[sn.slot]), sn.slot, 0.0, d, reverse=True)
+                ex.append(self._extra_edge(sv, int(csr.tails[sn.slot]), sn.slot, 0.0, d, reverse=True))
             # a shelter on the same road piece: go there directly
-            for gi, gs in enumerate(shelter_snaps):
-                if gs.node >= 0:
-                    continue
-                if gs.slot == sn.slot:
-                    dg = gs.frac * L
-                elif gs.slot == sn.twin:
-                    dg = (1.0 - gs.frac) * L
-                else:
-                    continue
-                if dg >= d:
-                    add_extra(sv, shelter_nodes[gi], sn.slot, d, dg, reverse=False)
-                elif sn.twin >= 0:
-                    add_extra(sv, shelter_nodes[gi], sn.slot, dg, d, reverse=True)
+            ex += self._same_piece_extras(sv, sn, L, d, shelter_snaps, shelter_nodes)
             start_nodes.append(sv)
         order = sorted(range(len(ex)), key=lambda k: ex[k][0])
         ex = [ex[k] for k in order]
@@ -829,27 +836,63 @@ class RoutePlanner:
             worst = max(worst, shared / total)
         return worst
 
+    def _component_of(self, q: _Query, v: int) -> int:
+        """Road network component of node ``v`` (a virtual node: that of the road node it links to;
+        -1 if none)."""
+        csr = self.csr
+        if v < csr.n_nodes:
+            return int(csr.component[v])
+        for k in range(q.ex_src.shape[0]):
+            if q.ex_dst[k] == v and q.ex_src[k] < csr.n_nodes:
+                return int(csr.component[q.ex_src[k]])
+            if q.ex_src[k] == v and q.ex_dst[k] < csr.n_nodes:
+                return int(csr.component[q.ex_dst[k]])
+        return -1
+
+    def _fire_block(self, q: _Query, r: Route, t0: float) -> str:
+        """Why the no-fire fastest route ``r`` (departing at ``t0`` s) is unsafe: the first piece the
+        fire closes before the traveller is off it."""
+        csr = self.csr
+        for sg in r.segments:
+            closes = self.closes[sg.slot] if sg.slot >= 0 else float(q.ex_closes[sg.extra])
+            if sg.t_exit + self.margin > closes:
+                mid = sg.geometry.interpolate(0.5, normalized=True)
+                name = ""
+                if sg.slot >= 0 and "name" in csr.attrs and csr.attrs["name"][sg.slot]:
+                    name = f" ({csr.attrs['name'][sg.slot]})"
+                when = "before departure" if closes <= t0 else f"at t={closes:.0f} s"
+                return (f"fire closes the road{name} near x={mid.x:.0f}, y={mid.y:.0f} {when}; the fastest "
+                        f"road route would leave it at t={sg.t_exit:.0f} s (+{self.margin:.0f} s margin)")
+        return "blocked by fire"
+
+    def _shelter_in_place(self, time: np.ndarray) -> dict[str, Any] | None:
+        """The reachable road node with the most time before fire (one fire never reaches first,
+        the earliest reached of those), or None when no node is reachable; ``time``: arrival (s)."""
+        csr = self.csr
+        n = csr.n_nodes
+        reach = np.flatnonzero(np.isfinite(time[:n]))
+        if not reach.size:
+            return None
+        spare = self.node_fire_s[reach] - time[reach]
+        never = np.isinf(self.node_fire_s[reach])
+        if never.any():
+            cand = reach[never]
+            j = int(cand[np.argmin(time[cand])])
+        else:
+            j = int(reach[np.argmax(spare)])
+        return {"node": csr.node_ids[j], "x": float(csr.x[j]), "y": float(csr.y[j]),
+                "eta_s": float(time[j]), "fire_arrival_s": float(self.node_fire_s[j]),
+                "spare_s": float(self.node_fire_s[j] - time[j])}
+
     def _diagnose(self, q: _Query, i: int, start: Place, shelters: Sequence[Place], t0: float,
                   time: np.ndarray, latest: float, settled: int) -> EvacuationResult:
         """Nothing is safe: say why for each shelter and find a shelter-in-place candidate."""
-        csr = self.csr
         s = q.start_nodes[i]
-
-        def comp_of(v: int) -> int:
-            if v < csr.n_nodes:
-                return int(csr.component[v])
-            for k in range(q.ex_src.shape[0]):
-                if q.ex_dst[k] == v and q.ex_src[k] < csr.n_nodes:
-                    return int(csr.component[q.ex_src[k]])
-                if q.ex_src[k] == v and q.ex_dst[k] < csr.n_nodes:
-                    return int(csr.component[q.ex_dst[k]])
-            return -1
-
         blocked: dict[str, str] = {}
-        cs = comp_of(s)
+        cs = self._component_of(q, s)
         for gi, sh in enumerate(shelters):
             g = q.shelter_nodes[gi]
-            if comp_of(g) != cs:
+            if self._component_of(q, g) != cs:
                 blocked[sh.id] = "no road connects the start to this shelter (separate road network)"
                 continue
             t2, _, ps, pn, goal, _ = self._search(q, [s], [t0], [g], fire=False)
@@ -858,37 +901,9 @@ class RoutePlanner:
                 continue
             r = self._build_route(q, t2, ps, pn, int(goal), start, shelters, t0, fire=False)
             # first piece of the no-fire fastest route that the fire closes before the traveller is off it
-            reason = "blocked by fire"
-            for sg in r.segments:
-                closes = self.closes[sg.slot] if sg.slot >= 0 else float(q.ex_closes[sg.extra])
-                if sg.t_exit + self.margin > closes:
-                    mid = sg.geometry.interpolate(0.5, normalized=True)
-                    name = ""
-                    if sg.slot >= 0 and "name" in csr.attrs and csr.attrs["name"][sg.slot]:
-                        name = f" ({csr.attrs['name'][sg.slot]})"
-                    when = "before departure" if closes <= t0 else f"at t={closes:.0f} s"
-                    blocked[sh.id] = (
-                        f"fire closes the road{name} near x={mid.x:.0f}, y={mid.y:.0f} {when}; the fastest "
-                        f"road route would leave it at t={sg.t_exit:.0f} s (+{self.margin:.0f} s margin)")
-                    reason = ""
-                    break
-            if reason:
-                blocked[sh.id] = reason
+            blocked[sh.id] = self._fire_block(q, r, t0)
         # shelter in place: the reachable node with the most time before fire
-        sip = None
-        n = csr.n_nodes
-        reach = np.flatnonzero(np.isfinite(time[:n]))
-        if reach.size:
-            spare = self.node_fire_s[reach] - time[reach]
-            never = np.isinf(self.node_fire_s[reach])
-            if never.any():
-                cand = reach[never]
-                j = int(cand[np.argmin(time[cand])])
-            else:
-                j = int(reach[np.argmax(spare)])
-            sip = {"node": csr.node_ids[j], "x": float(csr.x[j]), "y": float(csr.y[j]),
-                   "eta_s": float(time[j]), "fire_arrival_s": float(self.node_fire_s[j]),
-                   "spare_s": float(self.node_fire_s[j] - time[j])}
+        sip = self._shelter_in_place(time)
         msg = (f"{start.id}: NO SAFE ROUTE to any of {len(shelters)} shelter(s) departing at t={t0:.0f} s. " +
                "; ".join(f"{k}: {v}" for k, v in blocked.items()))
         if sip is not None:
