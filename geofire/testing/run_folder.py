@@ -261,6 +261,33 @@ def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 
     H = nx.DiGraph()
     for u, v, d in G.edges(data=True):
         H.add_edge(u, v, w=d["travel_time_s"], closes=d["closes_at_s"], geometry=d["geometry"])
+    route_rows, route_geoms, trig_rows, trig_geoms = _fixture_routes(H, starts, shelters, pos, ref)
+    routes = gdf(route_rows, route_geoms)
+    shelter_gdf = gdf([{"shelter_id": k, "name": v, "capacity": 200} for k, v in shelters.items()],
+                      [Point(pos[k]) for k in shelters])
+    fx.inputs["routing_vectors"] = _write_gpkg(run / "work/routing.gpkg", {
+        "routes": routes, "shelters": shelter_gdf, "trigger_points": gdf(trig_rows, trig_geoms)})
+    fx.inputs["routes_geojson"] = write_geojson(routes, run / "routes.geojson")
+
+    for lname, g in {**layers, "fire_isochrones": gdf(iso_rows, iso_geoms), "routes": routes,
+                     "shelters": shelter_gdf, "trigger_points": gdf(trig_rows, trig_geoms)}.items():
+        fx.counts[lname] = len(g)
+    (run / "manifest.json").write_text(json.dumps({
+        "workflow": name, "versions": {"geofire": "fixture"},
+        "config": {"name": name, "synthetic": True, "reference_time": ref.strftime("%Y-%m-%dT%H:%M:%SZ")},
+        "steps": []}, indent=1))
+    return fx
+
+
+def _fixture_routes(H: Any, starts: list[int], shelters: dict[int, str], pos: dict[int, tuple[float, float]],
+                    ref: datetime) -> tuple[list[dict[str, Any]], list[Any], list[dict[str, Any]], list[Any]]:
+    """Routes from each start to its earliest shelter (fire-aware; the first start also without
+    fire) and the trigger points of the fire-aware ones: (route rows, route lines, trigger rows,
+    trigger points)."""
+    import pandas as pd
+    import shapely
+    from shapely.geometry import Point
+
     route_rows, route_geoms, trig_rows, trig_geoms = [], [], [], []
     for k, s in enumerate(starts):
         for fire_aware in (True, False):
@@ -286,21 +313,7 @@ def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 
                 trig_rows.append({"start_id": s, "leave_by": pd.Timestamp(leave_by),
                                   "reason": "latest departure that keeps the safety margin"})
                 trig_geoms.append(Point(pos[s]))
-    routes = gdf(route_rows, route_geoms)
-    shelter_gdf = gdf([{"shelter_id": k, "name": v, "capacity": 200} for k, v in shelters.items()],
-                      [Point(pos[k]) for k in shelters])
-    fx.inputs["routing_vectors"] = _write_gpkg(run / "work/routing.gpkg", {
-        "routes": routes, "shelters": shelter_gdf, "trigger_points": gdf(trig_rows, trig_geoms)})
-    fx.inputs["routes_geojson"] = write_geojson(routes, run / "routes.geojson")
-
-    for lname, g in {**layers, "fire_isochrones": gdf(iso_rows, iso_geoms), "routes": routes,
-                     "shelters": shelter_gdf, "trigger_points": gdf(trig_rows, trig_geoms)}.items():
-        fx.counts[lname] = len(g)
-    (run / "manifest.json").write_text(json.dumps({
-        "workflow": name, "versions": {"geofire": "fixture"},
-        "config": {"name": name, "synthetic": True, "reference_time": ref.strftime("%Y-%m-%dT%H:%M:%SZ")},
-        "steps": []}, indent=1))
-    return fx
+    return route_rows, route_geoms, trig_rows, trig_geoms
 
 
 def _earliest_arrival(H: Any, source: int, targets: set[int], fire_aware: bool) -> tuple[float, list[int], int] | None:
