@@ -48,6 +48,7 @@ import numpy as np
 from numba import njit
 
 from geofire.errors import ConfigError
+from geofire.heap import heap_pop, heap_push
 
 __all__ = ["OBSTACLE", "GOOD", "POOR", "FIRE", "GridPath", "DynamicResult", "grid_astar",
            "dynamic_escape", "classify", "step_cost", "h_value", "HEURISTICS"]
@@ -108,37 +109,14 @@ def _astar(classes, sr, sc, gr, gc, gcost_o, gcost_d, hd1, hd2):
     s = sr * W + sc
     goal = gr * W + gc
     g[s] = 0.0
-    # push
     cls = classes[sr, sc]
     dx = abs(sc - gc)
     dy = abs(sr - gr)
     h = hd1[cls] * max(dx, dy) + (hd2[cls] - hd1[cls]) * min(dx, dy)
-    hk[0] = h
-    hv[0] = s
-    size = 1
+    hk, hv, size = heap_push(hk, hv, size, h, s)
     expanded = 0
     while size > 0:
-        # pop min
-        key = hk[0]
-        u = hv[0]
-        size -= 1
-        if size > 0:
-            lk = hk[size]
-            lv = hv[size]
-            i = 0
-            while True:
-                c = 2 * i + 1
-                if c >= size:
-                    break
-                if c + 1 < size and hk[c + 1] < hk[c]:
-                    c += 1
-                if hk[c] >= lk:
-                    break
-                hk[i] = hk[c]
-                hv[i] = hv[c]
-                i = c
-            hk[i] = lk
-            hv[i] = lv
+        _, u, size = heap_pop(hk, hv, size)
         if closed[u]:
             continue
         closed[u] = True
@@ -173,25 +151,7 @@ def _astar(classes, sr, sc, gr, gc, gcost_o, gcost_d, hd1, hd2):
                 dx = abs(vc - gc)
                 dy = abs(vr - gr)
                 h = hd1[cv] * max(dx, dy) + (hd2[cv] - hd1[cv]) * min(dx, dy)
-                if size >= hk.shape[0]:
-                    nk = np.empty(hk.shape[0] * 2, dtype=np.float64)
-                    nv = np.empty(hk.shape[0] * 2, dtype=np.int64)
-                    nk[:size] = hk[:size]
-                    nv[:size] = hv[:size]
-                    hk = nk
-                    hv = nv
-                key = ng + h
-                i = size
-                while i > 0:
-                    p = (i - 1) >> 1
-                    if hk[p] <= key:
-                        break
-                    hk[i] = hk[p]
-                    hv[i] = hv[p]
-                    i = p
-                hk[i] = key
-                hv[i] = v
-                size += 1
+                hk, hv, size = heap_push(hk, hv, size, ng + h, v)
     return g[goal], parent, expanded
 
 
@@ -220,7 +180,8 @@ def grid_astar(classes: np.ndarray, start: tuple[int, int], goal: tuple[int, int
     if cl.ndim != 2:
         raise ConfigError(f"the classified grid must be 2-D, got shape {cl.shape}")
     if cl.max(initial=0) > FIRE:
-        raise ConfigError(f"unknown cell classes {sorted(set(np.unique(cl)) - {0, 1, 2, 3})}; use 0 black, 1 green, 2 white, 3 red")
+        raise ConfigError(f"unknown cell classes {sorted(set(np.unique(cl)) - {0, 1, 2, 3})}; "
+                          "use 0 black, 1 green, 2 white, 3 red")
     H, W = cl.shape
     for name, (r, c) in (("start", start), ("goal", goal)):
         if not (0 <= r < H and 0 <= c < W):

@@ -29,57 +29,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from geofire.heap import heap_insert, heap_pop, heap_push, heap_reserve
+
 __all__ = ["td_search", "td_search_ws", "reset_ws", "latest_departure", "components", "twin_slots"]
 
 INF = np.inf
-
-
-@njit(cache=True, inline="always")
-def _heap_push(hk, hv, size, key, val):
-    if size >= hk.shape[0]:
-        nk = np.empty(hk.shape[0] * 2, dtype=hk.dtype)
-        nv = np.empty(hv.shape[0] * 2, dtype=hv.dtype)
-        nk[: hk.shape[0]] = hk
-        nv[: hv.shape[0]] = hv
-        hk, hv = nk, nv
-    i = size
-    hk[i] = key
-    hv[i] = val
-    while i > 0:
-        p = (i - 1) >> 1
-        if hk[p] <= key:
-            break
-        hk[i] = hk[p]
-        hv[i] = hv[p]
-        i = p
-    hk[i] = key
-    hv[i] = val
-    return hk, hv, size + 1
-
-
-@njit(cache=True, inline="always")
-def _heap_pop(hk, hv, size):
-    key = hk[0]
-    val = hv[0]
-    size -= 1
-    if size > 0:
-        lk = hk[size]
-        lv = hv[size]
-        i = 0
-        while True:
-            c = 2 * i + 1
-            if c >= size:
-                break
-            if c + 1 < size and hk[c + 1] < hk[c]:
-                c += 1
-            if hk[c] >= lk:
-                break
-            hk[i] = hk[c]
-            hv[i] = hv[c]
-            i = c
-        hk[i] = lk
-        hv[i] = lv
-    return key, val, size
 
 
 @njit(cache=True, inline="always")
@@ -196,9 +150,9 @@ def td_search_ws(indptr, heads, tt, closes, cost_mult, x, y, n_virtual,
     """:func:`td_search` on caller-owned work arrays (``time``/``cost`` = inf, ``pred_*`` = -1,
     ``pred_node`` is written only for sources and extra edges (for CSR slots it is the slot's tail),
     ``done`` = False on entry; ``cost`` may be ``time`` itself when there are no multipliers;
-    heap arrays of capacity m + extras + sources + 1). Every node whose label was set is listed
-    in ``touched[:n_touched]`` so :func:`reset_ws` can clean up in O(touched), which avoids
-    allocating and page-faulting O(n) memory per query on big graphs.
+    heap arrays of any capacity, grown to m + extras + sources when smaller). Every node whose
+    label was set is listed in ``touched[:n_touched]`` so :func:`reset_ws` can clean up in
+    O(touched), which avoids allocating and page-faulting O(n) memory per query on big graphs.
 
     Returns ``goal, n_settled, n_touched``."""
     n = indptr.shape[0] - 1
@@ -209,6 +163,8 @@ def td_search_ws(indptr, heads, tt, closes, cost_mult, x, y, n_virtual,
     ng = gx.shape[0] if h_scale > 0.0 else 0
     nt = 0
     size = 0
+    # label-setting: each source, slot and extra edge is pushed at most once
+    hk, hv = heap_reserve(hk, hv, 0, src_nodes.shape[0] + heads.shape[0] + nex)
     for i in range(src_nodes.shape[0]):
         s = src_nodes[i]
         t0 = src_times[i]
@@ -220,31 +176,12 @@ def td_search_ws(indptr, heads, tt, closes, cost_mult, x, y, n_virtual,
             cost[s] = t0
             pred_slot[s] = -1
             pred_node[s] = -1
-            hk, hv, size = _heap_push(hk, hv, size, t0 + _h(s, n, x, y, gx, gy, ng, h_scale, lm_from, lm_to, alt_nodes, alt_off), s)
+            key = t0 + _h(s, n, x, y, gx, gy, ng, h_scale, lm_from, lm_to, alt_nodes, alt_off)
+            size = heap_insert(hk, hv, size, key, s)
     goal = -1
     settled = 0
     while size > 0:
-        # pop the smallest key (inline binary-heap sift-down)
-        key = hk[0]
-        u = hv[0]
-        size -= 1
-        if size > 0:
-            lk = hk[size]
-            lv = hv[size]
-            i = 0
-            while True:
-                ch = 2 * i + 1
-                if ch >= size:
-                    break
-                if ch + 1 < size and hk[ch + 1] < hk[ch]:
-                    ch += 1
-                if hk[ch] >= lk:
-                    break
-                hk[i] = hk[ch]
-                hv[i] = hv[ch]
-                i = ch
-            hk[i] = lk
-            hv[i] = lv
+        key, u, size = heap_pop(hk, hv, size)
         if done[u]:
             continue
         if key > t_max and not (use_mult or use_exm):
@@ -273,17 +210,7 @@ def td_search_ws(indptr, heads, tt, closes, cost_mult, x, y, n_virtual,
                     time[v] = te
                     pred_slot[v] = s  # the predecessor node is the slot's tail
                     key = c + _h(v, n, x, y, gx, gy, ng, h_scale, lm_from, lm_to, alt_nodes, alt_off)
-                    i = size
-                    while i > 0:
-                        p = (i - 1) >> 1
-                        if hk[p] <= key:
-                            break
-                        hk[i] = hk[p]
-                        hv[i] = hv[p]
-                        i = p
-                    hk[i] = key
-                    hv[i] = v
-                    size += 1
+                    size = heap_insert(hk, hv, size, key, v)
         if nex > 0:
             lo = np.searchsorted(ex_src, u)
             for k in range(lo, nex):
@@ -304,7 +231,8 @@ def td_search_ws(indptr, heads, tt, closes, cost_mult, x, y, n_virtual,
                     time[v] = te
                     pred_slot[v] = -2 - k
                     pred_node[v] = u
-                    hk, hv, size = _heap_push(hk, hv, size, c + _h(v, n, x, y, gx, gy, ng, h_scale, lm_from, lm_to, alt_nodes, alt_off), v)
+                    key = c + _h(v, n, x, y, gx, gy, ng, h_scale, lm_from, lm_to, alt_nodes, alt_off)
+                    size = heap_insert(hk, hv, size, key, v)
     return goal, settled, nt
 
 
@@ -356,9 +284,9 @@ def latest_departure(r_indptr, r_tails, r_slot, tt, closes, n_virtual,
         g = targets[i]
         lat[g] = INF
         tgt[g] = g
-        hk, hv, size = _heap_push(hk, hv, size, -INF, g)
+        hk, hv, size = heap_push(hk, hv, size, -INF, g)
     while size > 0:
-        key, v, size = _heap_pop(hk, hv, size)
+        key, v, size = heap_pop(hk, hv, size)
         if done[v]:
             continue
         done[v] = True
@@ -375,7 +303,7 @@ def latest_departure(r_indptr, r_tails, r_slot, tt, closes, n_virtual,
                     nxt_slot[u] = s
                     nxt_node[u] = v
                     tgt[u] = tgt[v]
-                    hk, hv, size = _heap_push(hk, hv, size, -cand, u)
+                    hk, hv, size = heap_push(hk, hv, size, -cand, u)
         if has_extra[v]:
             lo = np.searchsorted(rex_dst, v)
             for k in range(lo, rex_dst.shape[0]):
@@ -390,7 +318,7 @@ def latest_departure(r_indptr, r_tails, r_slot, tt, closes, n_virtual,
                     nxt_slot[u] = -2 - k
                     nxt_node[u] = v
                     tgt[u] = tgt[v]
-                    hk, hv, size = _heap_push(hk, hv, size, -cand, u)
+                    hk, hv, size = heap_push(hk, hv, size, -cand, u)
     return lat, nxt_slot, nxt_node, tgt
 
 
@@ -481,32 +409,12 @@ def plain_search_ws(indptr, heads, tt, closes, x, y, source, depart, goal_mask, 
     pred_slot[source] = -1
     touched[0] = source
     nt = 1
-    hk[0] = depart
-    hv[0] = source
-    size = 1
+    hk, hv = heap_reserve(hk, hv, 0, heads.shape[0] + 1)  # each slot is pushed at most once
+    size = heap_insert(hk, hv, 0, depart, source)
     goal = -1
     settled = 0
     while size > 0:
-        key = hk[0]
-        u = hv[0]
-        size -= 1
-        if size > 0:
-            lk = hk[size]
-            lv = hv[size]
-            i = 0
-            while True:
-                ch = 2 * i + 1
-                if ch >= size:
-                    break
-                if ch + 1 < size and hk[ch + 1] < hk[ch]:
-                    ch += 1
-                if hk[ch] >= lk:
-                    break
-                hk[i] = hk[ch]
-                hv[i] = hv[ch]
-                i = ch
-            hk[i] = lk
-            hv[i] = lv
+        key, u, size = heap_pop(hk, hv, size)
         if done[u]:
             continue
         if key > t_max:
@@ -544,17 +452,7 @@ def plain_search_ws(indptr, heads, tt, closes, x, y, source, depart, goal_mask, 
                     key = te + np.sqrt(bd) * h_scale
                 else:
                     key = te
-                i = size
-                while i > 0:
-                    p = (i - 1) >> 1
-                    if hk[p] <= key:
-                        break
-                    hk[i] = hk[p]
-                    hv[i] = hv[p]
-                    i = p
-                hk[i] = key
-                hv[i] = v
-                size += 1
+                size = heap_insert(hk, hv, size, key, v)
     return goal, settled, nt
 
 

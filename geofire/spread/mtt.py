@@ -99,46 +99,7 @@ def ellipse_slowness(ros_head_m_min: np.ndarray, lb: np.ndarray, head_deg: np.nd
 def _kernel():
     import numba as nb
 
-    @nb.njit(cache=True)
-    def heap_push(keys, vals, size, key, val):
-        if size >= keys.shape[0]:
-            nk = np.empty(keys.shape[0] * 2, keys.dtype)
-            nv = np.empty(vals.shape[0] * 2, vals.dtype)
-            nk[:size] = keys[:size]
-            nv[:size] = vals[:size]
-            keys, vals = nk, nv
-        i = size
-        keys[i] = key
-        vals[i] = val
-        while i > 0:
-            p = (i - 1) >> 1
-            if keys[p] <= keys[i]:
-                break
-            keys[p], keys[i] = keys[i], keys[p]
-            vals[p], vals[i] = vals[i], vals[p]
-            i = p
-        return keys, vals, size + 1
-
-    @nb.njit(cache=True)
-    def heap_pop(keys, vals, size):
-        k0, v0 = keys[0], vals[0]
-        size -= 1
-        keys[0] = keys[size]
-        vals[0] = vals[size]
-        i = 0
-        while True:
-            lft = 2 * i + 1
-            if lft >= size:
-                break
-            c = lft
-            if lft + 1 < size and keys[lft + 1] < keys[lft]:
-                c = lft + 1
-            if keys[i] <= keys[c]:
-                break
-            keys[c], keys[i] = keys[i], keys[c]
-            vals[c], vals[i] = vals[i], vals[c]
-            i = c
-        return k0, v0, size
+    from geofire.heap import heap_pop, heap_push
 
     @nb.njit(cache=True)
     def similar(slow, p, r1, c1, r2, c2, tol):
