@@ -209,9 +209,6 @@ class Step(Generic[C]):
         fn: StepFunction = getattr(importlib.import_module(module), attr)
         return fn
 
-    def __call__(self, ctx: StepContext[C]) -> dict[str, Path]:
-        return self.func(ctx)
-
     def config_of(self, workflow: Any) -> Any:
         """The step's section of ``workflow`` (None when it has no section)."""
         return getattr(workflow, self.section, None) if self.section else None

@@ -149,7 +149,10 @@ def make_context(wf: Workflow, step: Step | str, *, run_dir: str | os.PathLike[s
     geofire.stages.contract.StepContext
     """
     if isinstance(step, str):
-        step = next(s for s in ALL_STEPS if s.name == step)
+        by_name = {s.name: s for s in ALL_STEPS}
+        if step not in by_name:
+            raise ConfigError(f"no step {step!r}; the steps are: {', '.join(by_name)}")
+        step = by_name[step]
     return StepContext(config=step.config_of(wf), settings=RunSettings.of(wf),
                        aoi=aoi if aoi is not None else load_aoi(wf.aoi, crs=wf.crs, name=wf.name),
                        run_dir=Path(run_dir), inputs=inputs if inputs is not None else {},
