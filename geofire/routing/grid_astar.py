@@ -173,9 +173,31 @@ def _weights(heuristic: str) -> tuple[np.ndarray, ...]:
 
 def grid_astar(classes: np.ndarray, start: tuple[int, int], goal: tuple[int, int], *,
                heuristic: str = "paper") -> GridPath:
-    """Weighted A* from ``start`` to ``goal`` (``(row, col)``) on a classified grid.
+    """Weighted A* from ``start`` to ``goal`` on a classified grid (the paper's section III.B).
 
-    Returns an empty :class:`GridPath` (``f = inf``) when the goal cannot be reached."""
+    Parameters
+    ----------
+    classes
+        2-D grid of cell classes: 0 ``OBSTACLE`` (black), 1 ``GOOD`` (green), 2 ``POOR``
+        (white), 3 ``FIRE`` (red).
+    start, goal
+        ``(row, col)`` cells; both must be road cells (green or white).
+    heuristic
+        ``paper`` (the paper's class-weighted diagonal distance, not admissible),
+        ``admissible`` (cheapest step costs on every cell: optimal paths) or ``zero``
+        (Dijkstra).
+
+    Returns
+    -------
+    GridPath
+        The cells from start to goal, the path cost and the cells expanded; empty cells and
+        ``f = inf`` when the goal cannot be reached.
+
+    Raises
+    ------
+    geofire.errors.ConfigError
+        An unknown heuristic or class, or a start/goal off the grid or off the roads.
+    """
     cl = np.ascontiguousarray(classes, dtype=np.uint8)
     if cl.ndim != 2:
         raise ConfigError(f"the classified grid must be 2-D, got shape {cl.shape}")
