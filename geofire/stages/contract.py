@@ -128,10 +128,6 @@ class StepContext(Generic[C]):
         return p
 
 
-def _none(config: Any) -> tuple[str, ...]:
-    return ()
-
-
 def _no_files(config: Any) -> list[Path]:
     return []
 
@@ -165,7 +161,7 @@ class Step(Generic[C]):
     needs
         Products of earlier steps the step cannot run without: names, or a function of the
         section config returning them. :func:`geofire.workflow.wiring.check_wiring` refuses a
-        workflow in which no earlier enabled step produces one of them.
+        workflow in which no earlier enabled step declares one of them.
     optional
         Products it reads when an earlier step made them.
     produces

@@ -131,7 +131,9 @@ def _explain(step: Step, need: str, workflow: Any, known: list[Step], names: lis
     makers = [s for s in producers_of(need, workflow, known) if s is not step]
     conditional = [s for s in known if need in s.produces_when]
     if conditional:
-        how = "; or ".join(f"step {s.name!r} makes it with {s.produces_when[need]}" for s in conditional)
+        how = "; or ".join(f"step {s.name!r} makes it with {s.produces_when[need]}" if s.name in names
+                           else f"add the {s.section!r} section with {s.produces_when[need]}"
+                           for s in conditional)
     elif not makers:
         how = "no step of geofire produces it; check the section's settings"
     else:
