@@ -16,6 +16,10 @@ Cases (printed as a table with ratios; ``--quick`` uses a ~100k-node graph):
 * ``unreachable_in_time``: the ring closes 10 min after departure (too soon for a far start):
   one forward search settles what is reachable in time, once, and stops;
 * ``unreachable_component``: a goal on a separate island: O(1) by component labels, vs networkx.
+* ``fire_front_distance``: a route's closest approach to the fire front (10 000 route points,
+  a 2000 x 2000 arrival raster of 30 m cells; ``--quick``: 2 000 points, 700 x 700) by the
+  min-pyramid index (its build included, once per raster) vs the windowed search it replaced;
+  the distances must be identical.
 
 The graph: a jittered grid (like a rural road mesh), 15 % of its streets removed at random,
 every 40th row/column a highway (25 m/s), a few tracks (5 m/s), the rest local roads
@@ -218,7 +222,56 @@ def cases(quick: bool) -> list[dict]:
     out.append({"name": "unreachable_component", "size": f"{n} nodes", "geofire_s": ti,
                 "baseline": "networkx.astar_path (NoPath)", "baseline_s": tni, "ratio": tni / max(ti, 1e-9),
                 "detected": not res2.reachable})
+    out.append(_fire_front_case(quick))
     return out
+
+
+def spreading_fire(side: int, cell: float = 30.0, seed: int = 0):
+    """(arrival minutes float32, GeoGrid) of a wind-driven fire from one ignition, 12 h forecast."""
+    from pyproj import CRS
+
+    from geofire.grid import GeoGrid
+
+    rng = np.random.default_rng(seed)
+    x0, y0 = 500000.0, 4000000.0
+    grid = GeoGrid.from_bounds((x0, y0, x0 + side * cell, y0 + side * cell), cell, CRS.from_epsg(32633))
+    X, Y = grid.cell_centres()
+    dx, dy = X - (x0 + 0.6 * side * cell), Y - (y0 + 0.55 * side * cell)
+    speed = 0.4 + 1.2 * np.exp(np.cos(np.arctan2(dy, dx) - 0.7) - 1.0)  # m/s, fastest downwind
+    arrival = (np.hypot(dx, dy) / speed / 60.0 * rng.uniform(0.9, 1.1, dx.shape)).astype("float32")
+    arrival[arrival > 720.0] = np.nan
+    return arrival, grid
+
+
+def _fire_front_case(quick: bool) -> dict:
+    """A route driven at 10 m/s from the south-west corner northwards past the fire."""
+    from geofire.routing.fire_arrival import FireFrontIndex, _fire_front_distance_window, fire_front_distance
+
+    side, n_pts = (700, 2000) if quick else (2000, 10_000)
+    arrival, grid = spreading_fire(side)
+    minx, miny, maxx, _ = grid.bounds
+    extent = maxx - minx
+    s = np.linspace(0.0, 1.0, n_pts)
+    px = minx + extent * (0.05 + 0.5 * s) + 300.0 * np.sin(20.0 * s)
+    py = miny + extent * (0.05 + 0.9 * s)
+    t = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))]) / 10.0
+    # compile both kernels first (compile time is not query time)
+    small = type(grid)(8, 8, grid.transform, grid.crs)
+    fire_front_distance(arrival[:8, :8].copy(), small, px[:2], py[:2], t[:2])
+    _fire_front_distance_window(arrival[:8, :8], small, px[:2], py[:2], t[:2])
+    t0 = time.perf_counter()
+    index = FireFrontIndex(arrival, grid)
+    build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    got = fire_front_distance(arrival, grid, px, py, t, index=index)
+    query = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ref = _fire_front_distance_window(arrival, grid, px, py, t)
+    old = time.perf_counter() - t0
+    return {"name": "fire_front_distance", "size": f"{side}x{side} raster, {n_pts} points",
+            "geofire_s": build + query, "baseline": "windowed search (previous)", "baseline_s": old,
+            "ratio": old / (build + query), "index_build_s": round(build, 4), "query_s": round(query, 4),
+            "identical": bool(np.array_equal(got, ref))}
 
 
 def main() -> None:
