@@ -83,8 +83,44 @@ def collect_vectors(run_dir: str | Path, inputs: Mapping[str, Path] | None = Non
         gdf = gpd.read_file(path, layer=layer)
         if gdf.crs is None:
             raise InputDataError(f"{path} layer {layer!r} has no CRS; the stage must write one")
-        out[layer] = gdf
+        out[layer] = _plain_fields(gdf, pyogrio.read_info(path, layer=layer))
     return out
+
+
+#: Columns of the road graph GeoPackage format that only ``read_graph`` needs (which attributes
+#: an element lacks, which values have another kind than their column); not map attributes.
+_GRAPH_FORMAT_COLUMNS = ("_absent", "_kinds")
+
+
+def _plain_fields(gdf: Any, info: Mapping[str, Any]) -> Any:
+    """``gdf`` with its integer and boolean fields as they are in the file.
+
+    Parameters
+    ----------
+    gdf : geopandas.GeoDataFrame
+        A layer as read (an INTEGER or BOOLEAN field with NULLs comes back as float64).
+    info : mapping
+        ``pyogrio.read_info`` of the layer (field names and dtypes).
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        Nullable ``Int64`` / ``boolean`` columns where the file's field is an integer or a boolean,
+        so the layer is written back with the same field types; the road graph format's own
+        columns (``_absent``, ``_kinds``) left out.
+    """
+    import pandas as pd
+
+    if (info.get("layer_metadata") or {}).get("GEOFIRE_FORMAT"):
+        gdf = gdf.drop(columns=[c for c in _GRAPH_FORMAT_COLUMNS if c in gdf.columns])
+    for name, dtype in zip(info["fields"], info["dtypes"], strict=True):
+        if name not in gdf.columns or gdf[name].dtype.kind != "f":
+            continue
+        if dtype == "bool":
+            gdf[name] = pd.array([None if pd.isna(v) else bool(v) for v in gdf[name]], dtype="boolean")
+        elif str(dtype).startswith(("int", "uint")):
+            gdf[name] = pd.array([None if pd.isna(v) else int(v) for v in gdf[name]], dtype="Int64")
+    return gdf
 
 
 def _to_datetime(series: Any) -> Any:
