@@ -190,7 +190,7 @@ def _cached_index(arrival_min: np.ndarray, grid: GeoGrid) -> FireFrontIndex:
         return hit[2]
     index = FireFrontIndex(arrival_min, grid)
     while len(_INDEXES) >= _INDEXES_MAX:
-        _INDEXES.pop(next(iter(_INDEXES)))
+        _INDEXES.pop(next(iter(_INDEXES)), None)
     ident = id(arrival_min)
 
     def forget(_ref: weakref.ref[np.ndarray]) -> None:
