@@ -28,3 +28,21 @@ def graph_from_lines(lines: list[LineString], *, crs: str = "EPSG:32631", two_wa
         else:
             G.add_edge(u, v, geometry=ln, **d)
     return G
+
+
+def write_osm_xml(path: Any, nodes: dict[int, tuple[float, float]],
+                  ways: dict[int, tuple[list[int], dict[str, str]]], *, lon0: float = 1.5,
+                  lat0: float = 42.5) -> Any:
+    """A tiny OSM XML file: ``nodes`` {id: (dlon, dlat) from (lon0, lat0)}, ``ways`` {id: (node
+    ids, tags)}; returns ``path``."""
+    lines = ['<?xml version="1.0" encoding="UTF-8"?>', '<osm version="0.6" generator="test">']
+    for nid, (dx, dy) in nodes.items():
+        lines.append(f'<node id="{nid}" version="1" lat="{lat0 + dy}" lon="{lon0 + dx}"/>')
+    for wid, (nds, tags) in ways.items():
+        lines.append(f'<way id="{wid}" version="1">')
+        lines += [f'<nd ref="{n}"/>' for n in nds]
+        lines += [f'<tag k="{k}" v="{v}"/>' for k, v in tags.items()]
+        lines.append("</way>")
+    lines.append("</osm>")
+    path.write_text("\n".join(lines))
+    return path

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import networkx as nx
 import pytest
+from graph_builders import write_osm_xml
 from pyproj import Transformer
 
 from geofire.errors import CRSError, InputDataError
@@ -99,7 +100,7 @@ def test_t_junction_overlap_dedupe_and_chain_merge(tmp_path):
 
 def test_osm_topology_oneway_bridge_and_filter(tmp_path):
     # a tiny OSM XML: way 1 (two-way primary) and way 2 (one-way) share node 2; way 3 is a
-    # bridge crossing way 1 without a shared node; way 4 is a footway (dropped by default).
+    # bridge crossing way 1 without a shared node; way 4 is a footway (kept, walk only).
     lon0, lat0 = 1.5, 42.5
     nodes = {1: (0, 0), 2: (0.001, 0), 3: (0.002, 0), 4: (0.001, 0.001), 5: (0.0015, -0.001),
              6: (0.0015, 0.001), 7: (0.0, 0.001), 8: (0.0, 0.002)}
@@ -110,21 +111,12 @@ def test_osm_topology_oneway_bridge_and_filter(tmp_path):
         4: ([7, 8], {"highway": "footway"}),
         5: ([4, 7], {"highway": "residential", "oneway": "-1"}),
     }
-    lines = ['<?xml version="1.0" encoding="UTF-8"?>', '<osm version="0.6" generator="test">']
-    for nid, (dx, dy) in nodes.items():
-        lines.append(f'<node id="{nid}" version="1" lat="{lat0 + dy}" lon="{lon0 + dx}"/>')
-    for wid, (nds, tags) in ways.items():
-        lines.append(f'<way id="{wid}" version="1">')
-        lines += [f'<nd ref="{n}"/>' for n in nds]
-        lines += [f'<tag k="{k}" v="{v}"/>' for k, v in tags.items()]
-        lines.append("</way>")
-    lines.append("</osm>")
-    p = tmp_path / "tiny.osm"
-    p.write_text("\n".join(lines))
+    p = write_osm_xml(tmp_path / "tiny.osm", nodes, ways, lon0=lon0, lat0=lat0)
     G = graph_from_vectors(p)
     assert G.graph["crs"] == "EPSG:32631"  # UTM of the data
-    highways = {d["highway"] for *_, d in G.edges(data=True)}
-    assert "footway" not in highways
+    # footways are kept by default (walkers need them), closed to cars
+    foot = [d for *_, d in G.edges(data=True) if d["highway"] == "footway"]
+    assert len(foot) == 2 and all(d["access_walk"] and not d["access_drive"] for d in foot)
     by_id: dict[int, list] = {}
     for u, v, d in G.edges(data=True):
         by_id.setdefault(d["osmid"], []).append((u, v, d))
@@ -158,15 +150,18 @@ def test_andorra_pbf_plausible():
     G = graph_from_vectors(DATA / "andorra.osm.pbf")
     assert G.graph["crs"] == "EPSG:32631"
     km = total_length_km(G)
+    drive_km = sum(d["length"] for *_, d in G.edges(data=True)
+                   if d["access_drive"] and not d["reversed"]) / 1000.0
     # Andorra (468 km^2): ~270 km of main roads plus streets and tracks; the extract's
-    # drivable ways (paths/footways/steps dropped) sum to ~530 km.
-    assert 350 < km < 800
+    # drivable ways sum to ~530 km, ~850 km with the paths/footways/steps walkers use.
+    assert 350 < drive_km < 800 and drive_km < km < 1200
     comps = sorted((len(c) for c in nx.weakly_connected_components(G)), reverse=True)
     assert comps[0] / G.number_of_nodes() > 0.9
     x = [d["x"] for _, d in G.nodes(data=True)]
     y = [d["y"] for _, d in G.nodes(data=True)]
-    # inside Andorra's UTM 31N footprint (lon 1.41-1.79, lat 42.43-42.66)
-    assert 366000 < min(x) and max(x) < 400000 and 4697000 < min(y) and max(y) < 4724000
+    # inside Andorra's UTM 31N footprint (lon 1.41-1.79, lat 42.43-42.66); the extract's
+    # trails run up to ~4 km over the borders
+    assert 366000 < min(x) and max(x) < 404000 and 4697000 < min(y) and max(y) < 4729000
     for *_, d in G.edges(data=True):
         assert d["length"] > 0 and d["speed_mps"] > 0
 
@@ -191,7 +186,7 @@ def test_bad_inputs(tmp_path):
         graph_from_vectors(tmp_path / "junk.geojson")
     p = _geojson(tmp_path / "f.geojson", [([(0, 0), (10, 0)], {"highway": "footway"})])
     with pytest.raises(InputDataError, match="no road lines"):
-        graph_from_vectors(p)
+        graph_from_vectors(p, highway_types={"primary"})
     with pytest.raises(CRSError, match="not projected"):
         graph_from_vectors(p, crs="EPSG:4326", highway_types={"footway"})
     with pytest.raises(InputDataError, match="no column"):

@@ -13,7 +13,18 @@ of the data unless told), nodes with ``x``, ``y``, ``street_count``; one edge pe
 vehicle may drive (two-way roads get both, like ``osmnx.graph_from_xml``), each with
 ``geometry`` (LineString in the graph CRS, in travel direction), ``length`` (m), ``highway``,
 ``name``, ``oneway``, ``reversed``, ``osmid`` (source feature id or list of ids), ``bridge``,
-``tunnel``, ``layer``, ``speed_mps`` and ``travel_time_s``.
+``tunnel``, ``layer``, ``speed_mps``, ``travel_time_s`` and the travel-mode rules
+``access_drive``, ``access_walk``, ``access_bicycle`` (may the mode use the way at all) and
+``oneway_bicycle`` (does the one-way rule bind cyclists too). ``oneway`` (and so which
+directions get an edge) is the *car* rule; a mode-aware view
+(:meth:`geofire.routing.csr.CSRGraph.from_networkx` with ``mode``) lets walkers use every
+walkable edge both ways.
+
+Access per mode (:func:`mode_access`): the class default of :data:`CLASS_MODES`, then the OSM
+access tags, the most specific first -- drive ``motorcar``, ``motor_vehicle``, ``vehicle``;
+walk ``foot``; bicycle ``bicycle``, ``vehicle`` -- and last the general ``access``. A value in
+:data:`ACCESS_DENIED` (``no``, ``private``, ...) closes the way to the mode; any other value of a
+mode's own tag opens it; the general ``access`` tag only closes.
 
 Topology:
 
@@ -61,6 +72,10 @@ __all__ = [
     "DEFAULT_SPEEDS_MPS",
     "DEFAULT_HIGHWAY_TYPES",
     "CEMS_ROAD_CLASSES",
+    "CLASS_MODES",
+    "ACCESS_DENIED",
+    "MODES",
+    "mode_access",
     "parse_maxspeed",
 ]
 
@@ -87,21 +102,60 @@ DEFAULT_SPEEDS_MPS: dict[str, float] = {
 }
 
 #: Highway values kept by default: everything a vehicle (fire engine, evacuating car) can use,
-#: tracks included (in wildfire country the escape road is often a track). Foot/cycle-only
-#: ways, construction and proposals are dropped; pass ``highway_types`` to change it.
+#: tracks included (in wildfire country the escape road is often a track), and the foot and
+#: cycle ways evacuees on foot or by bicycle need (footway, path, steps, pedestrian, cycleway,
+#: bridleway); drive never uses those (:data:`CLASS_MODES`). Construction and proposals are
+#: dropped; pass ``highway_types`` to change it.
 DEFAULT_HIGHWAY_TYPES: frozenset[str] = frozenset({
     "motorway", "motorway_link", "trunk", "trunk_link", "primary", "primary_link",
     "secondary", "secondary_link", "tertiary", "tertiary_link", "unclassified", "residential",
     "living_street", "service", "track", "road",
+    "footway", "path", "steps", "pedestrian", "cycleway", "bridleway",
 })
 
+#: The travel modes of the access rules.
+MODES: tuple[str, ...] = ("drive", "walk", "bicycle")
+
+#: Modes allowed on each ``highway`` class before access tags, after osmnx's ``network_type``
+#: filters (``osmnx._overpass._get_network_filter``: "drive" drops foot/cycle ways, "walk" drops
+#: ``motor*`` and cycleways, "bike" drops ``motor*``, footways and steps) and the OSRM
+#: car/foot/bicycle profiles. Deliberate differences: drive keeps ``track`` and ``service``
+#: (the escape road in wildfire country is often a forest track) and walk keeps ``cycleway``
+#: (a cycleway is walkable in an evacuation unless tagged ``foot=no``). A class not listed
+#: (``road`` = unknown class, any other value) is open to every mode.
+CLASS_MODES: dict[str, frozenset[str]] = {
+    **dict.fromkeys(("motorway", "motorway_link"), frozenset({"drive"})),
+    **dict.fromkeys(("trunk", "trunk_link", "primary", "primary_link", "secondary", "secondary_link",
+                     "tertiary", "tertiary_link", "unclassified", "residential", "living_street",
+                     "service", "track", "road"), frozenset(MODES)),
+    **dict.fromkeys(("path", "pedestrian", "cycleway", "bridleway"), frozenset({"walk", "bicycle"})),
+    **dict.fromkeys(("footway", "steps", "corridor"), frozenset({"walk"})),
+}
+
+#: Access tag values that close a way to a mode (the union of the OSRM car, foot and bicycle
+#: profiles' ``access_tag_blacklist``).
+ACCESS_DENIED: frozenset[str] = frozenset({
+    "no", "private", "agricultural", "forestry", "emergency", "psv", "customers", "delivery",
+})
+
+#: The OSM tags that decide a mode's access, the most specific first (``access`` last).
+_ACCESS_TAGS: dict[str, tuple[str, ...]] = {
+    "drive": ("motorcar", "motor_vehicle", "vehicle"),
+    "walk": ("foot",),
+    "bicycle": ("bicycle", "vehicle"),
+}
+
 #: Copernicus EMS ``info`` codes of ``obj_type`` 211 (Highways, Streets and Roads), mapped to
-#: OSM-style classes (EMS Rapid Mapping data model, transportation feature codes).
+#: OSM-style classes (EMS Rapid Mapping data model, transportation feature codes; the names are
+#: those the EMS products write after the code, e.g. ``21124-Cart Track``). 21123 "No
+#: Driveway" holds hiking trails ("Sendero ...", "Camino ...") and is a ``path``: walkable,
+#: never driven. Every code found in the bundled EMS products is listed; another code is
+#: logged as a warning and gets the unknown class ``road``.
 CEMS_ROAD_CLASSES: dict[str, str] = {
     "21120": "primary",      # Primary Road
     "21121": "secondary",    # Secondary Road
     "21122": "unclassified", # Local Road
-    "21123": "residential",  # Street / urban road
+    "21123": "path",         # No Driveway (trails)
     "21124": "track",        # Cart Track
 }
 
@@ -161,6 +215,55 @@ def _truthy(value: Any) -> bool:
     if isinstance(value, int | float | np.integer | np.floating):
         return value != 0
     return str(value).strip().lower() not in ("", "no", "false", "0", "f", "n", "none", "null")
+
+
+def _tag_text(value: Any) -> str:
+    return "" if _missing(value) else str(value).strip().lower()
+
+
+def mode_access(highway: str, tags: Mapping[str, Any]) -> dict[str, bool]:
+    """May each travel mode use a way of class ``highway`` with these OSM tags?
+
+    Parameters
+    ----------
+    highway : str
+        The ``highway`` class (EMS codes already mapped to classes).
+    tags : mapping of str to Any
+        The way's tags (``access``, ``motor_vehicle``, ``motorcar``, ``vehicle``, ``foot``,
+        ``bicycle``, ``motorroad``); missing keys or None/NaN values are untagged.
+
+    Returns
+    -------
+    dict of str to bool
+        ``{"drive": ..., "walk": ..., "bicycle": ...}``: the class default of
+        :data:`CLASS_MODES`, overridden by the most specific access tag present (a value in
+        :data:`ACCESS_DENIED` closes, any other value of a mode's own tag opens; ``access``
+        only closes). ``motorroad=yes`` closes the way to walkers and cyclists.
+    """
+    allowed = CLASS_MODES.get(highway, frozenset(MODES))
+    general_denied = _tag_text(tags.get("access")) in ACCESS_DENIED
+    motorroad = _tag_text(tags.get("motorroad")) == "yes"
+    out: dict[str, bool] = {}
+    for mode in MODES:
+        ok = mode in allowed and not (motorroad and mode != "drive")
+        decided = False
+        for key in _ACCESS_TAGS[mode]:
+            v = _tag_text(tags.get(key))
+            if v:
+                ok, decided = v not in ACCESS_DENIED, True
+                break
+        if not decided and general_denied:
+            ok = False
+        out[mode] = ok
+    return out
+
+
+def _bicycle_contraflow(tags: Mapping[str, Any]) -> bool:
+    """Cyclists may ride a one-way road both ways (``oneway:bicycle=no``, ``cycleway=opposite*``)."""
+    if _tag_text(tags.get("oneway:bicycle")) in ("no", "false", "0"):
+        return True
+    return any(_tag_text(tags.get(k)).startswith("opposite")
+               for k in ("cycleway", "cycleway:left", "cycleway:right", "cycleway:both"))
 
 
 def _oneway(value: Any, junction: Any = None) -> int:
@@ -237,7 +340,9 @@ def read_road_lines(
         Columns ``highway``, ``name``, ``oneway`` (+1/-1/0), ``maxspeed_mps`` (m/s, NaN when
         untagged), ``bridge``, ``tunnel`` (bool), ``layer`` (int, 0 unless tagged), ``level``
         (vertical level used for noding: ``layer`` if tagged, else +1 bridge / -1 tunnel / 0),
-        ``osmid`` (source feature id), ``geometry`` (2-D LineStrings, multi-lines exploded);
+        ``access_drive``, ``access_walk``, ``access_bicycle`` (bool, :func:`mode_access`),
+        ``oneway_bicycle`` (bool: one-way and cyclists not exempt), ``osmid`` (source
+        feature id), ``geometry`` (2-D LineStrings, multi-lines exploded);
         ``attrs`` holds ``is_osm`` and ``source`` (the path).
 
     Raises
@@ -342,8 +447,21 @@ def _road_classes(p: Path, fields: _Fields, highway_field: str | None) -> tuple[
         dropped = n_in - sum(is_road)
         if dropped:
             log.info("%s: dropped %d non-road EMS lines (railways, airfield runways, ...)", p.name, dropped)
-        return [CEMS_ROAD_CLASSES.get(i.split("-")[0].strip(), "road") for i in info], is_road
+        return _cems_classes(p, info, is_road), is_road
     return ["road"] * n_in, [True] * n_in
+
+
+def _cems_classes(p: Path, info: list[str], is_road: list[bool]) -> list[str]:
+    """The class of every EMS feature from its ``info`` code; unknown road codes are logged."""
+    codes = [i.split("-")[0].strip() for i in info]
+    unknown: dict[str, int] = {}
+    for c, r in zip(codes, is_road, strict=True):
+        if r and c not in CEMS_ROAD_CLASSES:
+            unknown[c] = unknown.get(c, 0) + 1
+    for c, n in sorted(unknown.items()):
+        log.warning("%s: %d EMS road lines have the unknown info code %r: class 'road' (open to every mode); "
+                    "known codes: %s", p.name, n, c, ", ".join(sorted(CEMS_ROAD_CLASSES)))
+    return [CEMS_ROAD_CLASSES.get(c, "road") for c in codes]
 
 
 def _feature_ids(fields: _Fields) -> list[Any]:
@@ -372,9 +490,15 @@ def _road_frame(fields: _Fields, highway: list[Any]) -> Any:
     level = [(lv if lv is not None else (1 if b else (-1 if t else 0)))
              for lv, b, t in zip(layer_v, bridge, tunnel, strict=True)]
     names = [None if _missing(v) else str(v) for v in tag("name")]
+    keys = ("access", "motorcar", "motor_vehicle", "vehicle", "foot", "bicycle", "motorroad",
+            "oneway:bicycle", "cycleway", "cycleway:left", "cycleway:right", "cycleway:both")
+    way_tags = [dict(zip(keys, vals, strict=True)) for vals in zip(*(tag(k) for k in keys), strict=True)]
+    access = [mode_access(h if isinstance(h, str) else "road", t) for h, t in zip(highway, way_tags, strict=True)]
     return gpd.GeoDataFrame(
         {
             "highway": highway, "name": names, "oneway": oneway,
+            **{f"access_{m}": [a[m] for a in access] for m in MODES},
+            "oneway_bicycle": [o != 0 and not _bicycle_contraflow(t) for o, t in zip(oneway, way_tags, strict=True)],
             "maxspeed_mps": [np.nan if m is None else m for m in maxspeed],
             "bridge": bridge, "tunnel": tunnel, "layer": [lv or 0 for lv in layer_v], "level": level,
             "osmid": _feature_ids(fields),
@@ -546,11 +670,19 @@ def _line_attributes(lines: Any) -> dict[str, list[Any]]:
     def column(name: str, default: Any) -> list[Any]:
         return lines[name].tolist() if name in lines.columns else [default] * n
 
+    highway = [h if isinstance(h, str) else "road" for h in column("highway", "road")]
+    oneway = [int(o) for o in column("oneway", 0)]
+    # lines without access columns: the class defaults
+    access = {m: ([bool(v) for v in lines[f"access_{m}"]] if f"access_{m}" in lines.columns
+                  else [m in CLASS_MODES.get(h, frozenset(MODES)) for h in highway]) for m in MODES}
     return {
-        "highway": [h if isinstance(h, str) else "road" for h in column("highway", "road")],
+        "highway": highway,
+        **{f"access_{m}": access[m] for m in MODES},
+        "oneway_bicycle": [bool(v) for v in lines["oneway_bicycle"]] if "oneway_bicycle" in lines.columns
+        else [o != 0 for o in oneway],
         # pandas turns a missing name into NaN: an unnamed road has no name, not the text "nan"
         "name": [None if _missing(v) or str(v).strip() == "" else str(v) for v in column("name", None)],
-        "oneway": [int(o) for o in column("oneway", 0)],
+        "oneway": oneway,
         "maxspeed_mps": column("maxspeed_mps", np.nan),
         "bridge": [bool(b) for b in column("bridge", False)],
         "tunnel": [bool(t) for t in column("tunnel", False)],
@@ -571,7 +703,8 @@ def _attribute_groups(attrs: dict[str, list[Any]]) -> np.ndarray:
         ms = attrs["maxspeed_mps"][i]
         key = (attrs["highway"][i], attrs["name"][i], attrs["oneway"][i], attrs["source"][i],
                None if _missing(ms) else round(float(ms), 6),
-               attrs["bridge"][i], attrs["tunnel"][i], attrs["layer"][i], attrs["level"][i])
+               attrs["bridge"][i], attrs["tunnel"][i], attrs["layer"][i], attrs["level"][i],
+               *(attrs[f"access_{m}"][i] for m in MODES), attrs["oneway_bicycle"][i])
         feat_group[i] = group_key.setdefault(key, len(group_key))
     return feat_group
 
@@ -739,6 +872,8 @@ def _edge_attributes(attrs: dict[str, list[Any]], f: int, feats: list[int], leng
         "layer": attrs["layer"][f],
         "speed_mps": float(speed),
         "travel_time_s": length / float(speed),
+        **{f"access_{m}": bool(attrs[f"access_{m}"][f]) for m in MODES},
+        "oneway_bicycle": bool(attrs["oneway_bicycle"][f]),
     }
     if attrs["name"][f] is not None:
         base["name"] = attrs["name"][f]

@@ -3,6 +3,24 @@
 The routing kernels (:mod:`geofire.routing.kernels`) work on this view; it keeps, for every
 CSR slot (one directed edge), the index of the original edge so results map back to the
 ``nx.MultiDiGraph`` (osmnx conventions, docs/architecture.md) with their geometries and attributes.
+
+A view may be built for one travel mode (:meth:`CSRGraph.from_networkx` ``mode``), from the
+per-edge rules the road graph builders write (:mod:`geofire.roads.vector`): ``access_<mode>``
+(may the mode use the edge) and, for the direction, ``oneway`` (the car rule) and
+``oneway_bicycle``:
+
+=========  ===========================  ==================================================
+mode       edges used                   directions
+=========  ===========================  ==================================================
+drive      ``access_drive``             as digitised in the graph (the car one-way rule)
+walk       ``access_walk``              both: a reverse slot is added to every walkable
+                                        one-way edge (one-way does not bind walkers)
+bicycle    ``access_bicycle``           as the car, plus the reverse slot where
+                                        ``oneway_bicycle`` is false (``oneway:bicycle=no``)
+=========  ===========================  ==================================================
+
+An edge without the mode's ``access_<mode>`` attribute (graphs built before the rules
+existed, segmentation roads) is used as it is, in its own direction only, as without a mode.
 """
 
 from __future__ import annotations
@@ -18,7 +36,10 @@ import numpy as np
 
 from geofire.errors import CRSError, InputDataError
 
-__all__ = ["CSRGraph"]
+__all__ = ["CSRGraph", "CSR_MODES"]
+
+#: Travel modes a mode-aware view can be built for.
+CSR_MODES: tuple[str, ...] = ("drive", "walk", "bicycle")
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +80,9 @@ class CSRGraph:
         Per-slot arrays of extra edge attributes (``condition``, ``speed_mps``, ``name``...).
     build_seconds
         Time taken to build the view, seconds.
+    mode
+        The travel mode the view was built for (:data:`CSR_MODES`), or None: every edge as
+        it is in the graph.
     _reverse, _node_index
         Caches of the reverse CSR and of :attr:`node_index`; leave them None.
     """
@@ -78,6 +102,7 @@ class CSRGraph:
     chord_ratio: float
     attrs: dict[str, np.ndarray] = field(default_factory=dict)
     build_seconds: float = 0.0
+    mode: str | None = None
     _reverse: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     _node_index: dict[Any, int] | None = None
 
@@ -154,34 +179,43 @@ class CSRGraph:
 
     @classmethod
     def from_networkx(cls, G: nx.MultiDiGraph, *,
-                      attrs: tuple[str, ...] = ("condition", "speed_mps", "walk_speed_mps", "name", "highway", "ndvi"),
-                      ) -> CSRGraph:
+                      attrs: tuple[str, ...] = ("condition", "speed_mps", "walk_speed_mps", "bicycle_speed_mps",
+                                                "name", "highway", "ndvi"),
+                      mode: str | None = None) -> CSRGraph:
         """Build from an osmnx-convention graph. Requires a projected (metric) ``G.graph['crs']``
         and node ``x``/``y``; edges without ``length`` get their geometry length (or chord).
 
         Parameters
         ----------
-        G
+        G : networkx.MultiDiGraph
             The road graph; edges without ``geometry`` get the straight line between their
             nodes.
-        attrs
+        attrs : tuple of str, optional
             Edge attributes copied into :attr:`attrs` (those no edge carries are skipped).
+        mode : str or None, optional
+            Build the view of one travel mode (``"drive"``, ``"walk"``, ``"bicycle"``; the
+            module docstring's table): edges closed to it are left out, walkers get every
+            walkable edge both ways. None (default): every edge, in its own direction.
 
         Returns
         -------
         CSRGraph
-            The CSR view, one slot per edge.
+            The CSR view: one slot per used edge and direction; a slot added against an
+            edge's direction has the reversed geometry, the edge's length and attributes, and
+            :attr:`edge_index` of that edge.
 
         Raises
         ------
         CRSError
             If the graph has no CRS or it is not projected.
         InputDataError
-            If the graph has no nodes or a node lacks ``x``/``y``.
+            If the graph has no nodes, a node lacks ``x``/``y``, or ``mode`` is unknown.
         """
         import shapely
         from pyproj import CRS
 
+        if mode is not None and mode not in CSR_MODES:
+            raise InputDataError(f"unknown travel mode {mode!r}; use one of {', '.join(CSR_MODES)}")
         t0 = time.perf_counter()
         crs = G.graph.get("crs")
         if crs is None:
@@ -199,33 +233,48 @@ class CSRGraph:
             y = np.fromiter((float(d["y"]) for _, d in G.nodes(data=True)), dtype=np.float64, count=len(node_ids))
         except KeyError as exc:
             raise InputDataError("a road graph node lacks 'x'/'y' coordinates") from exc
-        m = G.number_of_edges()
-        u = np.empty(m, dtype=np.int64)
-        v = np.empty(m, dtype=np.int64)
-        length = np.empty(m, dtype=np.float64)
+        su: list[int] = []
+        sv: list[int] = []
+        slen: list[float] = []
+        sedge: list[int] = []
         edges: list[tuple[Any, Any, Any]] = []
         geoms: list[Any] = []
         cols: dict[str, list[Any]] = {a: [] for a in attrs}
+        n_closed = n_added = 0
         for i, (a, b, k, d) in enumerate(G.edges(keys=True, data=True)):
+            edges.append((a, b, k))
+            use, both = _mode_directions(d, mode)
+            if not use:
+                n_closed += 1
+                continue
             ia, ib = index[a], index[b]
-            u[i], v[i] = ia, ib
             geom = d.get("geometry")
             if geom is None:
                 geom = shapely.LineString([(x[ia], y[ia]), (x[ib], y[ib])])
-            geoms.append(geom)
             ln = d.get("length")
             if ln is None or not math.isfinite(float(ln)):
                 ln = geom.length
-            length[i] = float(ln)
-            edges.append((a, b, k))
-            for c in attrs:
-                cols[c].append(d.get(c))
+            for rev in ((False, True) if both else (False,)):
+                su.append(ib if rev else ia)
+                sv.append(ia if rev else ib)
+                slen.append(float(ln))
+                sedge.append(i)
+                geoms.append(shapely.reverse(geom) if rev else geom)
+                for c in attrs:
+                    cols[c].append(d.get(c))
+            n_added += both
         arr_attrs = {c: np.array(vals, dtype=object)
                      for c, vals in cols.items() if any(val is not None for val in vals)}
-        g = cls.from_arrays(u, v, length, x, y, crs=pcrs, geometry=geoms, attrs=arr_attrs,
-                            node_ids=node_ids, edges=edges)
+        g = cls.from_arrays(np.array(su, dtype=np.int64), np.array(sv, dtype=np.int64),
+                            np.array(slen, dtype=np.float64), x, y, crs=pcrs, geometry=geoms,
+                            attrs=arr_attrs, node_ids=node_ids, edges=edges)
+        # from_arrays numbers slots by their position in the arrays above: map to the edges
+        g.edge_index = np.asarray(sedge, dtype=np.int64)[g.edge_index]
+        g.mode = mode
         g.build_seconds = time.perf_counter() - t0
-        log.info("CSR view: %d nodes, %d slots, built in %.2f s", g.n_nodes, g.n_slots, g.build_seconds)
+        log.info("CSR view%s: %d nodes, %d slots (%d edges closed to the mode, %d reverse slots for it), "
+                 "built in %.2f s", f" ({mode})" if mode else "", g.n_nodes, g.n_slots, n_closed, n_added,
+                 g.build_seconds)
         return g
 
     # ---- derived ------------------------------------------------------------------------
@@ -266,3 +315,21 @@ class CSRGraph:
             return self.geometry[s]
         a, b = self.tails[s], self.heads[s]
         return shapely.LineString([(self.x[a], self.y[a]), (self.x[b], self.y[b])])
+
+
+def _mode_directions(d: dict[str, Any], mode: str | None) -> tuple[bool, bool]:
+    """(may ``mode`` use the edge with attributes ``d``, does it get the reverse slot too)."""
+    if mode is None:
+        return True, False
+    access = d.get(f"access_{mode}")
+    if access is None:  # no rules written for this edge: as it is
+        return True, False
+    if not bool(access):
+        return False, False
+    one_way = bool(d.get("oneway", False))
+    if mode == "walk":
+        return True, one_way
+    if mode == "bicycle":
+        bike_one_way = d.get("oneway_bicycle")
+        return True, one_way and bike_one_way is not None and not bool(bike_one_way)
+    return True, False

@@ -55,16 +55,19 @@ log = logging.getLogger(__name__)
 #: literature data", Physica A 468); 0.9 m/s on poor tracks (rough-terrain reduction ~1/3,
 #: Tobler-style). Driving: 60 km/h on good roads, 25 km/h on poor (unsealed / overgrown)
 #: tracks, 40 km/h when the condition is unknown (rural evacuation speeds, e.g. Cova & Johnson
-#: 2002). Override them in the workflow.
+#: 2002). Cycling: 4.2 m/s (15 km/h, the default speed of the OSRM bicycle profile,
+#: ``profiles/bicycle.lua``) on good and unknown roads, 2.8 m/s on poor ones (the walking
+#: reduction of ~1/3). Override them in the workflow.
 DEFAULT_SPEEDS: dict[str, dict[str, float]] = {
     "walk": {"good": 1.34, "poor": 0.9, "unknown": 1.2},
     "drive": {"good": 16.7, "poor": 6.9, "unknown": 11.1},
+    "bicycle": {"good": 4.2, "poor": 2.8, "unknown": 4.2},
 }
 
 
 #: Edge attribute holding each mode's own speed (written by the roads stage, already adjusted
 #: for the edge's condition: ``geofire.roads.condition``).
-EDGE_SPEED_ATTR = {"drive": "speed_mps", "walk": "walk_speed_mps"}
+EDGE_SPEED_ATTR = {"drive": "speed_mps", "walk": "walk_speed_mps", "bicycle": "bicycle_speed_mps"}
 
 
 @dataclass(frozen=True)
@@ -72,7 +75,8 @@ class TravelModel:
     """Speed of a travel mode on every edge.
 
     With ``use_edge_speed`` (default) an edge's own speed for the mode is used as is
-    (``speed_mps`` for drive, ``walk_speed_mps`` for walk: road class / speed limit, already
+    (``speed_mps`` for drive, ``walk_speed_mps`` for walk, ``bicycle_speed_mps`` for bicycle:
+    road class / speed limit, already
     adjusted for the NDVI condition by the roads stage). Edges without one get
     ``speeds[condition]`` (condition label ``good``/``poor``/..., case-insensitive;
     ``unknown`` for edges without a condition). ``use_edge_speed=False`` uses the table for
@@ -81,7 +85,7 @@ class TravelModel:
     Parameters
     ----------
     mode
-        ``"drive"`` or ``"walk"``.
+        ``"drive"``, ``"walk"`` or ``"bicycle"``.
     speeds
         ``{condition: speed}``, m/s.
     use_edge_speed
@@ -100,7 +104,7 @@ class TravelModel:
         Parameters
         ----------
         mode
-            ``"drive"`` or ``"walk"``.
+            ``"drive"``, ``"walk"`` or ``"bicycle"``.
         speeds
             ``{condition: speed}`` overrides, m/s (conditions case-insensitive).
         use_edge_speed
@@ -117,7 +121,7 @@ class TravelModel:
             If the mode is unknown or a speed is not a finite number > 0.
         """
         if mode not in DEFAULT_SPEEDS:
-            raise ConfigError(f"unknown travel mode {mode!r}; use 'walk' or 'drive'")
+            raise ConfigError(f"unknown travel mode {mode!r}; use one of {', '.join(DEFAULT_SPEEDS)}")
         sp = dict(DEFAULT_SPEEDS[mode])
         sp.update({str(k).lower(): float(v) for k, v in (speeds or {}).items()})
         for k, v in sp.items():
@@ -266,7 +270,9 @@ class RoutePlanner:
     Parameters
     ----------
     csr
-        The graph's CSR view (:meth:`CSRGraph.from_networkx`).
+        The graph's CSR view (:meth:`CSRGraph.from_networkx`), best the view of the travel
+        mode (``from_networkx(G, mode=travel.mode)``: only the edges the mode may use, walkers
+        both ways); a view without a mode is used as it is.
     travel
         The travel mode (:class:`TravelModel`).
     arrival_min, grid
@@ -289,7 +295,7 @@ class RoutePlanner:
     ------
     ConfigError
         If ``safety_margin_s`` is negative, ``travel_time_s`` does not have one value per
-        slot, or ``arrival_min`` comes without ``grid``.
+        slot, ``arrival_min`` comes without ``grid``, or ``csr`` is the view of another mode.
     InputDataError
         If the arrival raster does not match its grid or is in another CRS than the graph.
     """
@@ -300,6 +306,9 @@ class RoutePlanner:
                  closes_s: np.ndarray | None = None, landmarks: int = 0) -> None:
         if not (math.isfinite(safety_margin_s) and safety_margin_s >= 0):
             raise ConfigError(f"safety_margin_s must be >= 0, got {safety_margin_s}")
+        if csr.mode is not None and csr.mode != travel.mode:
+            raise ConfigError(f"the road graph view is built for {csr.mode!r} but the travel mode is "
+                              f"{travel.mode!r}; build it with CSRGraph.from_networkx(G, mode={travel.mode!r})")
         self.csr = csr
         self.travel = travel
         self.margin = float(safety_margin_s)
