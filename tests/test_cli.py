@@ -69,12 +69,10 @@ def test_run_user_error_exit_code_2_without_traceback(tmp_path):
     assert "aoi: file not found" in proc.stderr
 
 
-def test_validate_rejects_broken_wiring_before_running(tmp_path, aoi_file, capsys):
-    """Routing without a fire forecast: `validate` names the step and the product, and `run`
-    refuses before it creates a run folder."""
+def _routing_only_workflow(tmp_path, aoi_file, extra: str = ""):
     roads = tmp_path / "roads.geojson"
     roads.write_text(json.dumps({"type": "FeatureCollection", "features": [{
-        "type": "Feature", "properties": {"highway": "primary"},
+        "type": "Feature", "properties": {"highway": "primary", "name": "Valley Road"},
         "geometry": {"type": "LineString", "coordinates": [[119.9, 28.6], [120.1, 28.7]]}}]}))
     wf = tmp_path / "w.yaml"
     wf.write_text(
@@ -83,7 +81,16 @@ def test_validate_rejects_broken_wiring_before_running(tmp_path, aoi_file, capsy
         f"  road_vectors: {roads}\n"
         "  starts: [{id: a, lon: 119.95, lat: 28.62}]\n"
         "  shelters: [{id: s, lon: 120.05, lat: 28.68}]\n"
+        f"{extra}"
+        "outputs: {quicklooks: false, animation: false, qgis_project: false}\n"
     )
+    return wf
+
+
+def test_validate_rejects_broken_wiring_before_running(tmp_path, aoi_file, capsys):
+    """Routing that requires a fire forecast the workflow does not make: `validate` names the
+    step and the product, and `run` refuses before it creates a run folder."""
+    wf = _routing_only_workflow(tmp_path, aoi_file, "  fire: required\n")
     assert main(["validate", str(wf)]) == 2
     err = capsys.readouterr().err
     assert f"{wf}:4: routing: step 'routing' (section 'routing') needs 'fire_arrival'" in err
@@ -94,8 +101,51 @@ def test_validate_rejects_broken_wiring_before_running(tmp_path, aoi_file, capsy
     assert not out.exists() or not any(out.iterdir())
 
 
+def test_routing_without_fire_is_a_static_plan_said_on_the_terminal(tmp_path, aoi_file, capsys):
+    wf = _routing_only_workflow(tmp_path, aoi_file)
+    assert main(["validate", str(wf)]) == 0
+    out = tmp_path / "out"
+    assert main(["-q", "run", str(wf), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "routing without fire: the workflow has no fire forecast" in err
+    summary = json.loads((out / "latest/work/routing_summary.json").read_text())
+    assert summary["arrival_raster"] is None
+    assert [e["status"] for e in summary["evacuees"]] == ["ok"]
+    # cached rerun: the notice is still said (the plan is still without fire)
+    assert main(["-q", "run", str(wf), "--out", str(out)]) == 0
+    assert "routing without fire" in capsys.readouterr().err
+
+
 def test_flags_after_the_subcommand(tmp_path, aoi_file, capsys):
     wf = tmp_path / "w.yaml"
     wf.write_text(f"name: x\naoi: {aoi_file}\nreference_time: 2022-08-24T06:00:00Z\n")
     assert main(["validate", str(wf), "-q"]) == 0
     assert main(["-v", "validate", str(wf)]) == 0
+
+
+def test_fail_on_trapped_exits_3_and_names_the_group(tmp_path, aoi_file, capsys, monkeypatch):
+    """A group with no route is said on the terminal by name; --fail-on-trapped makes it exit 3."""
+    from geofire.cli.main import EXIT_TRAPPED
+
+    roads = tmp_path / "roads.geojson"
+    # two separate roads: the start's road does not reach the shelter's
+    roads.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"highway": "primary"},
+         "geometry": {"type": "LineString", "coordinates": [[119.90, 28.60], [119.96, 28.63]]}},
+        {"type": "Feature", "properties": {"highway": "primary"},
+         "geometry": {"type": "LineString", "coordinates": [[120.04, 28.67], [120.10, 28.70]]}}]}))
+    wf = tmp_path / "w.yaml"
+    wf.write_text(
+        f"name: x\naoi: {aoi_file}\nreference_time: 2022-08-24T06:00:00Z\n"
+        "routing:\n"
+        f"  road_vectors: {roads}\n"
+        "  starts: [{id: farm, name: Hill farm, lon: 119.93, lat: 28.615}]\n"
+        "  shelters: [{id: s, lon: 120.07, lat: 28.685}]\n"
+        "outputs: {quicklooks: false, animation: false, qgis_project: false}\n")
+    out = tmp_path / "out"
+    assert main(["-q", "run", str(wf), "--out", str(out)]) == 0  # the run itself succeeded
+    err = capsys.readouterr().err
+    assert "1 group(s) WITHOUT A SAFE ROUTE" in err
+    assert "Hill farm (farm): NO SAFE ROUTE" in err and "separate road network" in err
+    assert main(["-q", "run", str(wf), "--out", str(out), "--fail-on-trapped"]) == EXIT_TRAPPED == 3
+    assert (out / "latest/routes.geojson").exists()

@@ -222,3 +222,49 @@ def test_bicycle_travel_model_and_mode_mismatch(osm_graph):
     with pytest.raises(ConfigError, match="unknown travel mode"):
         TravelModel.for_mode("boat")
 
+
+def test_routing_stage_routes_each_start_in_its_mode(tmp_path):
+    from test_routing_stage import _fire, _workflow
+
+    from geofire.stages.routing_steps import run_routing
+    from geofire.workflow.runner import make_context
+
+    wf = _workflow(tmp_path, quicklook=False, starts=[
+        {"id": "dalmorton", "name": "Dalmorton", "lon": 152.47, "lat": -29.89},
+        {"id": "hiker", "name": "Hiker", "lon": 152.47, "lat": -29.89, "mode": "walk"},
+        {"id": "cyclist", "name": "Cyclist", "lon": 152.47, "lat": -29.89, "mode": "bicycle"}])
+    assert wf.routing.starts[1].mode == "walk" and wf.routing.starts[0].mode is None
+    aoi, fire = _fire(tmp_path, wf)
+    ctx = make_context(wf, "routing", aoi=aoi, run_dir=tmp_path / "run", inputs={"fire_arrival": fire})
+    out = run_routing(ctx)
+    summary = json.loads((tmp_path / "run" / "work" / "routing_summary.json").read_text())
+    assert [(e["start_id"], e["mode"]) for e in summary["evacuees"]] == [
+        ("dalmorton", "drive"), ("hiker", "walk"), ("cyclist", "bicycle")]
+    fc = json.loads(out["routes_geojson"].read_text())
+    modes = {f["properties"]["start_id"]: f["properties"]["mode"] for f in fc["features"]}
+    assert all(modes[s] == m for s, m in (("dalmorton", "drive"), ("hiker", "walk"), ("cyclist", "bicycle"))
+               if s in modes)
+
+
+def test_starts_file_mode_attribute(tmp_path):
+    from datetime import UTC, datetime
+
+    from pyproj import CRS
+
+    from geofire.stages.routing import Config
+    from geofire.stages.routing_steps import read_points_modes
+
+    feats = [{"type": "Feature", "properties": {"id": i, "name": n, "mode": m},
+              "geometry": {"type": "Point", "coordinates": [152.5, -29.9]}}
+             for i, n, m in [(0, "a", "drive"), (1, "b", None), (2, "c", "Walk")]]
+    p = tmp_path / "starts.geojson"
+    p.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    cfg = Config.model_validate({"mode": "walk", "starts_file": str(p), "shelters": [{"id": "s", "x": 0, "y": 0}]})
+    crs = CRS.from_epsg(32756)
+    ref = datetime(2019, 9, 12, tzinfo=UTC)
+    _, _, modes = read_points_modes([], p, cfg, crs, "start", ref, 0.0)
+    assert modes == ["drive", "walk", "walk"]
+    feats[1]["properties"]["mode"] = "boat"
+    p.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    with pytest.raises(InputDataError, match="travel mode 'boat'"):
+        read_points_modes([], p, cfg, crs, "start", ref, 0.0)

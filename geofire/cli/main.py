@@ -111,7 +111,29 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not args.quiet:
         con.print(_summary_table(result))
     con.print(f"outputs: {result.run_dir}")
+    trapped = _say_notices(result.notices)
+    if trapped and args.fail_on_trapped:
+        return EXIT_TRAPPED
     return 0
+
+
+#: Exit code of ``geofire run --fail-on-trapped`` when a group has no safe route.
+EXIT_TRAPPED = 3
+
+
+def _say_notices(notices: list[tuple[str, str, str]]) -> int:
+    """Every partial result on stderr (also with -q: they are results, not log lines); returns
+    how many groups are trapped."""
+    if not notices:
+        return 0
+    err = _console(stderr=True)
+    trapped = sum(1 for _, kind, _ in notices if kind == "trapped")
+    head = f"{len(notices)} partial result(s)" + (f", {trapped} group(s) WITHOUT A SAFE ROUTE" if trapped else "")
+    err.print(f"[bold {'red' if trapped else 'yellow'}]{head}:[/]")
+    for step, kind, message in notices:
+        err.print(f"  [{'red' if kind == 'trapped' else 'yellow'}]{step}[/]: ", end="")
+        err.print(message, markup=False, highlight=False, soft_wrap=True)  # whole lines: grep-able
+    return trapped
 
 
 def _usage_error(msg: str) -> GeofireError:
@@ -197,6 +219,8 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
                    help="serial (default) or dask: one task per AOI")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="Dask scheduler address (default: a LocalCluster)")
+    p.add_argument("--fail-on-trapped", action="store_true",
+                   help="exit 3 when a group has no safe route (the run folder is still written)")
 
 
 def _add_workflows_arg(p: argparse.ArgumentParser) -> None:

@@ -775,6 +775,12 @@ def _shelters_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
 def _trigger_categories(gdf: Any, tri: Symbol) -> list[tuple[Any, str, Symbol]]:
     """One category per ``status`` value; the known ones in their own symbols."""
     look = {"leave before": ("leave before (trigger)", tri),
+            "cut off by fire": ("cut off by fire", marker_symbol((150, 0, 0, 255), 3.0, "cross2",
+                                                                outline=(150, 0, 0, 255), outline_width=0.6)),
+            "not connected to a shelter": ("not connected to a shelter (road network)",
+                                           marker_symbol((90, 90, 140, 200), 2.2, "cross2",
+                                                         outline=(90, 90, 140, 200), outline_width=0.4)),
+            # run folders written before the two reasons were told apart
             "no safe departure": ("no safe departure", marker_symbol((150, 0, 0, 255), 3.0, "cross2",
                                                                     outline=(150, 0, 0, 255), outline_width=0.6)),
             "not threatened": ("not threatened", marker_symbol((170, 170, 170, 160), 1.2, outline=(120, 120, 120, 160),
@@ -792,10 +798,11 @@ def _trigger_points_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
     look = _LayerLook(renderer, "Trigger points (leave by)")
     if tcol and by_status:
         look.labeling = simple_labeling(
-            f"CASE WHEN \"status\" = 'leave before' THEN 'leave by ' || format_date(\"{tcol}\", 'HH:mm') || ' UTC' END",
+            f"CASE WHEN \"status\" = 'leave before' THEN 'leave by ' || format_date(\"{tcol}\", 'dd MMM HH:mm') "
+            "|| ' UTC' END",
             is_expression=True, placement=0, color=(120, 60, 0, 255), size=7, priority=2)
     elif tcol:
-        look.labeling = simple_labeling(f"'leave by ' || format_date(\"{tcol}\", 'HH:mm') || ' UTC'",
+        look.labeling = simple_labeling(f"'leave by ' || format_date(\"{tcol}\", 'dd MMM HH:mm') || ' UTC'",
                                         is_expression=True, placement=0, color=(120, 60, 0, 255), size=8)
     look.label_field = tcol
     return look

@@ -44,6 +44,7 @@ from geofire.routing.fire_arrival import (
     slot_closing_times,
 )
 from geofire.routing.search import _h_scale
+from geofire.routing.wording import Clock
 
 __all__ = ["TravelModel", "Place", "Snap", "Segment", "Route", "EvacuationResult", "RoutePlanner",
            "DEFAULT_SPEEDS"]
@@ -299,6 +300,10 @@ class RoutePlanner:
     InputDataError
         If the arrival raster does not match its grid or is in another CRS than the graph.
     """
+
+    #: How times and places are worded in messages (set by the caller that knows the reference
+    #: time and the area); None: seconds since the reference time and map x/y.
+    clock: Clock | None = None
 
     def __init__(self, csr: CSRGraph, travel: TravelModel, *, arrival_min: np.ndarray | None = None,
                  grid: GeoGrid | None = None, safety_margin_s: float = 0.0,
@@ -648,6 +653,44 @@ class RoutePlanner:
         dist = fire_front_distance(self.arrival_min, self.grid, pts[:, 0], pts[:, 1], t)
         return float(dist.min()) if dist.size else math.inf
 
+    def connected_to(self, shelters: Sequence[Place]) -> np.ndarray:
+        """Which road nodes can reach a shelter along the allowed directions, fire ignored.
+
+        Tells a node cut off by the fire from one the road network never connects to a shelter.
+
+        Parameters
+        ----------
+        shelters
+            Destinations (snapped as for routing).
+
+        Returns
+        -------
+        numpy.ndarray
+            bool per road node.
+        """
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import breadth_first_order
+
+        csr = self.csr
+        n = csr.n_nodes
+        tails = np.asarray(csr.tails, dtype=np.int64)
+        seeds: set[int] = set()
+        for sh in shelters:
+            sn = self.snap(sh.x, sh.y)
+            if sn.node >= 0:
+                seeds.add(int(sn.node))
+            seeds.add(int(tails[sn.slot]))  # along the snapped edge towards the shelter
+            if sn.twin >= 0:
+                seeds.add(int(tails[sn.twin]))
+        # reverse edges (head -> tail) plus a virtual source n linked to every seed
+        rows = np.concatenate([np.asarray(csr.heads, dtype=np.int64), np.full(len(seeds), n)])
+        cols = np.concatenate([tails, np.fromiter(seeds, dtype=np.int64, count=len(seeds))])
+        g = csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n + 1, n + 1))
+        reached = breadth_first_order(g, n, directed=True, return_predecessors=False)
+        out = np.zeros(n, dtype=bool)
+        out[reached[reached < n]] = True
+        return out
+
     def latest_departures(self, shelters: Sequence[Place], starts: Sequence[Place] = (), *,
                           query: _Query | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, _Query]:
         """Latest safe time to be at every node (and at each start) and still reach a shelter.
@@ -827,6 +870,8 @@ class RoutePlanner:
         msg = (f"{start.id}: {len(routes)} safe route(s); best to {best.shelter_id} in "
                f"{best.travel_time_s / 60:.1f} min, slack "
                f"{'unlimited' if not math.isfinite(best.min_slack_s) else f'{best.min_slack_s / 60:.1f} min'}")
+        if self.clock is not None and math.isfinite(latest):
+            msg += f"; {self.clock.leave_by(latest)}"
         return EvacuationResult(start=start, snap=snap, depart_s=t0, status="ok", routes=routes,
                                 latest_departure_s=latest, message=msg, settled=int(settled))
 
@@ -858,6 +903,12 @@ class RoutePlanner:
                 return int(csr.component[q.ex_dst[k]])
         return -1
 
+    def _when(self, seconds: float) -> str:
+        return self.clock.when(seconds) if self.clock is not None else f"t={seconds:.0f} s"
+
+    def _where(self, x: float, y: float) -> str:
+        return self.clock.where(x, y) if self.clock is not None else f"x={x:.0f}, y={y:.0f}"
+
     def _fire_block(self, q: _Query, r: Route, t0: float) -> str:
         """Why the no-fire fastest route ``r`` (departing at ``t0`` s) is unsafe: the first piece the
         fire closes before the traveller is off it."""
@@ -869,9 +920,9 @@ class RoutePlanner:
                 name = ""
                 if sg.slot >= 0 and "name" in csr.attrs and csr.attrs["name"][sg.slot]:
                     name = f" ({csr.attrs['name'][sg.slot]})"
-                when = "before departure" if closes <= t0 else f"at t={closes:.0f} s"
-                return (f"fire closes the road{name} near x={mid.x:.0f}, y={mid.y:.0f} {when}; the fastest "
-                        f"road route would leave it at t={sg.t_exit:.0f} s (+{self.margin:.0f} s margin)")
+                when = "before departure" if closes <= t0 else f"at {self._when(closes)}"
+                return (f"fire closes the road{name} near {self._where(mid.x, mid.y)} {when}; the fastest "
+                        f"road route would leave it at {self._when(sg.t_exit)} (+{self.margin:.0f} s margin)")
         return "blocked by fire"
 
     def _shelter_in_place(self, time: np.ndarray) -> dict[str, Any] | None:
@@ -913,12 +964,12 @@ class RoutePlanner:
             blocked[sh.id] = self._fire_block(q, r, t0)
         # shelter in place: the reachable node with the most time before fire
         sip = self._shelter_in_place(time)
-        msg = (f"{start.id}: NO SAFE ROUTE to any of {len(shelters)} shelter(s) departing at t={t0:.0f} s. " +
+        msg = (f"{start.id}: NO SAFE ROUTE to any of {len(shelters)} shelter(s) departing at {self._when(t0)}. " +
                "; ".join(f"{k}: {v}" for k, v in blocked.items()))
         if sip is not None:
             spare = ("no fire reaches it" if not math.isfinite(sip["spare_s"])
                      else f"{sip['spare_s'] / 60:.0f} min before fire")
-            msg += f". Shelter-in-place candidate: node {sip['node']} at x={sip['x']:.0f}, y={sip['y']:.0f} ({spare})"
+            msg += f". Shelter-in-place candidate: node {sip['node']} at {self._where(sip['x'], sip['y'])} ({spare})"
         return EvacuationResult(start=start, snap=q.start_snaps[i], depart_s=t0, status="no_safe_route",
                                 routes=[], latest_departure_s=latest, blocked=blocked, shelter_in_place=sip,
                                 message=msg, settled=settled)

@@ -135,6 +135,7 @@ def routing_layers(planner: RoutePlanner, results: Sequence[EvacuationResult], s
             "n_routes": len(res.routes), "snap_distance_m": round(res.snap.distance_m, 1),
             "shelter_in_place_node": str(sip.get("node", "")) if sip else "",
             "message": res.message,
+            **({"advice": planner.clock.leave_by(res.latest_departure_s)} if planner.clock is not None else {}),
         })
     evac = gpd.GeoDataFrame(ev_rows, geometry=[shapely.Point(r.start.x, r.start.y) for r in results], crs=crs)
 
@@ -143,8 +144,11 @@ def routing_layers(planner: RoutePlanner, results: Sequence[EvacuationResult], s
         lat, _, shelter_idx = trigger
         n = planner.csr.n_nodes
         lat = lat[:n]
+        # -inf: no safe departure; say whether the fire or the road network is the reason
+        connected = planner.connected_to(shelters)
         status = np.where(np.isposinf(lat), "not threatened",
-                          np.where(np.isneginf(lat), "no safe departure", "leave before"))
+                          np.where(~np.isneginf(lat), "leave before",
+                                   np.where(connected, "cut off by fire", "not connected to a shelter")))
         tp = gpd.GeoDataFrame({
             "node": [str(v) for v in planner.csr.node_ids],
             "status": status,
@@ -153,6 +157,10 @@ def routing_layers(planner: RoutePlanner, results: Sequence[EvacuationResult], s
             "shelter_id": [shelters[i].id if i >= 0 else "" for i in shelter_idx[:n]],
             "fire_arrival_s": [_num(v) for v in planner.node_fire_s],
         }, geometry=shapely.points(planner.csr.x, planner.csr.y), crs=crs)
+        if planner.clock is not None:  # the latest departure in words, with date and local time
+            words = {"cut off by fire": "cut off by fire: no safe departure at any time",
+                     "not connected to a shelter": "no road leads from here to a shelter"}
+            tp["advice"] = [words.get(st, planner.clock.leave_by(v)) for st, v in zip(status, lat, strict=True)]
         layers["trigger_points"] = tp
     return layers
 

@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from geofire.aoi import AOI
     from geofire.grid import GeoGrid
 
-__all__ = ["RunSettings", "Stage", "Step", "StepContext", "StepFunction", "matches"]
+__all__ = ["Notice", "RunSettings", "Stage", "Step", "StepContext", "StepFunction", "matches"]
 
 log = logging.getLogger(__name__)
 
@@ -75,6 +75,22 @@ class RunSettings:
                    synthetic=workflow.synthetic)
 
 
+@dataclass(frozen=True)
+class Notice:
+    """A partial result a step reports (see :meth:`StepContext.warn`).
+
+    Attributes
+    ----------
+    kind
+        ``trapped`` for people without a safe route; other short words otherwise.
+    message
+        What happened, in words.
+    """
+
+    kind: str
+    message: str
+
+
 @dataclass
 class StepContext(Generic[C]):
     """What a step gets to do its work.
@@ -93,6 +109,8 @@ class StepContext(Generic[C]):
         Files of earlier steps by product name (the runner records which ones a step reads).
     progress
         Called with one-line status messages.
+    notices
+        Partial results the step reported with :meth:`warn`.
     """
 
     config: C
@@ -101,6 +119,7 @@ class StepContext(Generic[C]):
     run_dir: Path
     inputs: Mapping[str, Path] = field(default_factory=dict)
     progress: Callable[[str], None] = field(default=lambda msg: None)
+    notices: list[Notice] = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -116,6 +135,23 @@ class StepContext(Generic[C]):
     def synthetic(self) -> bool:
         """Whether the workflow's inputs are synthetic."""
         return self.settings.synthetic
+
+    def warn(self, message: str, *, kind: str = "partial") -> None:
+        """Say that a result is partial (a trapped group, a skipped product, a far snap).
+
+        Notices are recorded in the manifest and said on the terminal after the run, also when
+        the step is later reused from the cache.
+
+        Parameters
+        ----------
+        message
+            One self-contained sentence or paragraph for the person reading the run.
+        kind
+            ``trapped`` (people without a safe route: ``geofire run --fail-on-trapped`` exits 3),
+            or any other short word (``partial``, ``snap``, ``no_fire``, ...).
+        """
+        log.info("%s", message)  # the CLI says every notice once, after the run
+        self.notices.append(Notice(kind, message))
 
     def grid(self) -> GeoGrid:
         """The processing grid: the AOI bounds plus ``margin_m`` at ``resolution_m``."""

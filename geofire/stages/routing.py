@@ -20,7 +20,10 @@ from geofire import products as P
 from geofire.config import InputPath, Section
 from geofire.stages.contract import Stage, Step
 
-__all__ = ["Config", "PointSpec", "STAGE"]
+__all__ = ["Config", "PointSpec", "STAGE", "Mode"]
+
+#: Travel modes (the road rules of each: docs/routing.md, "Travel modes").
+Mode = Literal["walk", "drive", "bicycle"]
 
 
 class PointSpec(Section):
@@ -34,6 +37,8 @@ class PointSpec(Section):
     y: float | None = Field(None, description="Northing in the processing CRS (metres)")
     depart: AwareDatetime | None = Field(
         None, description="Start points only: departure time of this evacuee (default: the section's departure)")
+    mode: Mode | None = Field(
+        None, description="Start points only: travel mode of this evacuee (default: the section's mode)")
 
     @model_validator(mode="after")
     def _one_position(self) -> PointSpec:
@@ -47,12 +52,15 @@ class PointSpec(Section):
 class Config(Section):
     """The `routing` section of a workflow."""
 
-    mode: Literal["walk", "drive"] = Field("drive", description="Travel mode: sets the speed table")
+    mode: Mode = Field(
+        "drive", description="Travel mode of evacuees without their own: sets the roads they may use (walkers "
+        "ignore one-way rules, drivers stay off foot ways and roads closed to cars) and the speed table")
     speeds_mps: dict[str, float] = Field(
         default_factory=dict,
         description="Speed (m/s) per road condition label (good, poor, unknown...) for edges without their "
-        "own speed, overriding the mode's defaults (walk: good 1.34, poor 0.9, unknown 1.2; drive: good "
-        "16.7, poor 6.9, unknown 11.1)")
+        "own speed, overriding the section mode's defaults (walk: good 1.34, poor 0.9, unknown 1.2; drive: "
+        "good 16.7, poor 6.9, unknown 11.1; bicycle: good 4.2, poor 2.8, unknown 4.2); evacuees of another "
+        "mode get that mode's defaults")
     use_edge_speed: bool = Field(
         True, description="Use each edge's own speed for the mode (speed_mps / walk_speed_mps from the roads "
         "stage, condition-adjusted); false: the speeds_mps table for every edge")
@@ -62,6 +70,10 @@ class Config(Section):
     arrival_raster: Literal["fire_arrival", "fire_arrival_p10", "fire_arrival_p50", "fire_arrival_p90"] = Field(
         "fire_arrival", description="Which arrival raster of the fire_spread step closes the roads (an early "
         "quantile such as fire_arrival_p10 is the cautious choice)")
+    fire: Literal["auto", "required", "none"] = Field(
+        "auto", description="auto: close roads by the fire_spread step's forecast when the workflow has one, "
+        "else plan without fire (a static evacuation plan, said on the terminal); required: refuse to run "
+        "without a forecast; none: ignore the forecast")
     sample_spacing_m: float | None = Field(
         None, gt=0, description="Sampling step along edges for closing times (default: half a pixel)")
     starts: list[PointSpec] = Field(default_factory=list, description="Evacuees' start positions")
@@ -70,6 +82,8 @@ class Config(Section):
     shelters_file: InputPath | None = Field(None, description="Point file with more shelters")
     id_field: str = Field("id", description="Attribute holding the point id in starts_file/shelters_file")
     name_field: str = Field("name", description="Attribute holding the point name in the point files")
+    mode_field: str = Field(
+        "mode", description="Attribute holding an evacuee's travel mode in starts_file (empty: the section's mode)")
     alternatives: int = Field(3, ge=1, le=10, description="Routes per evacuee (1 = only the fastest)")
     max_overlap: float = Field(
         0.7, ge=0, le=1, description="Max shared length fraction of an alternative with a better route")
@@ -77,6 +91,8 @@ class Config(Section):
     road_vectors: InputPath | None = Field(
         None, description="Road vector file (OSM .pbf, GeoJSON, GPKG) to build the graph from when the "
         "workflow has no road_graph step")
+    snap_warning_m: float = Field(
+        200.0, gt=0, description="A point farther than this from the road it snaps to is reported on the terminal")
     max_snap_distance_m: float = Field(
         2000.0, gt=0, description="A point farther than this from every road is an error")
     quicklook: bool = Field(True, description="Write quicklooks/routes.png")
@@ -101,7 +117,11 @@ def _files(cfg: Config) -> list[Path]:
 
 
 def _needs(cfg: Config) -> tuple[str, ...]:
-    return (cfg.arrival_raster,)
+    # an explicitly chosen ensemble quantile, or a required forecast, must exist; the default
+    # arrival raster is used when there is one
+    if cfg.fire == "required" or (cfg.fire == "auto" and cfg.arrival_raster != P.FIRE_ARRIVAL):
+        return (cfg.arrival_raster,)
+    return ()
 
 
 def _outputs(cfg: Config) -> tuple[str, ...]:
@@ -114,7 +134,7 @@ STAGE = Stage("routing", Config, (
         run="geofire.stages.routing_steps:run_routing",
         section="routing",
         needs=_needs,
-        optional=(P.ROAD_GRAPH,),
+        optional=(P.ROAD_GRAPH, P.FIRE_ARRIVAL),
         input_files=_files,
         produces=_outputs,
         description="time-dependent escape routes ahead of the fire (routes.geojson, routing.gpkg)",

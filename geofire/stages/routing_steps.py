@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 from pyproj import CRS, Transformer
@@ -24,16 +24,27 @@ from geofire.routing.output import (
     write_routes_geojson,
     write_routing_gpkg,
 )
+from geofire.routing.wording import clock_for
 from geofire.stages.contract import StepContext
-from geofire.stages.routing import Config, PointSpec
+from geofire.stages.routing import Config, Mode, PointSpec
 from geofire.vectors import read_vectors
 
-__all__ = ["run_routing", "read_points"]
+__all__ = ["run_routing", "read_points", "read_points_modes"]
 
 
 def read_points(specs: list[PointSpec], file: Path | None, cfg: Config, crs: Any, what: str, ref: datetime,
                 default_depart: float, xy_crs: Any = None) -> tuple[list[Place], list[float]]:
     """Start points or shelters of a ``routing`` section as places in the graph CRS.
+
+    As :func:`read_points_modes` without the travel modes.
+    """
+    places, departs, _ = read_points_modes(specs, file, cfg, crs, what, ref, default_depart, xy_crs)
+    return places, departs
+
+
+def read_points_modes(specs: list[PointSpec], file: Path | None, cfg: Config, crs: Any, what: str, ref: datetime,
+                      default_depart: float, xy_crs: Any = None) -> tuple[list[Place], list[float], list[str]]:
+    """Start points or shelters of a ``routing`` section as places in the graph CRS, with modes.
 
     Parameters
     ----------
@@ -59,16 +70,20 @@ def read_points(specs: list[PointSpec], file: Path | None, cfg: Config, crs: Any
     places : list of geofire.routing.evacuation.Place
     departs : list of float
         Departure per place, seconds since ``ref``.
+    modes : list of str
+        Travel mode per place: its own (``mode`` of the spec, the ``mode_field`` attribute of
+        the file), else the section's ``mode``.
 
     Raises
     ------
     geofire.errors.InputDataError
-        An unreadable file or duplicate ids.
+        An unreadable file, duplicate ids, or an unknown travel mode in the file.
     """
     to_map = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
     xy_to_map = Transformer.from_crs(xy_crs if xy_crs is not None else crs, crs, always_xy=True)
     places: list[Place] = []
     departs: list[float] = []
+    modes: list[str] = []
     for p in specs:
         if p.lon is not None:
             x, y = to_map.transform(p.lon, p.lat)
@@ -76,6 +91,7 @@ def read_points(specs: list[PointSpec], file: Path | None, cfg: Config, crs: Any
             x, y = xy_to_map.transform(float(p.x), float(p.y))  # type: ignore[arg-type]
         places.append(Place(p.id, float(x), float(y), p.name))
         departs.append((p.depart - ref).total_seconds() if p.depart is not None else default_depart)
+        modes.append(p.mode or cfg.mode)
     if file is not None:
         df = read_vectors(file, f"{what} file", crs=crs)
         for i, row in df.iterrows():
@@ -88,11 +104,23 @@ def read_points(specs: list[PointSpec], file: Path | None, cfg: Config, crs: Any
             name = str(row[cfg.name_field]) if cfg.name_field in df.columns and row[cfg.name_field] is not None else ""
             places.append(Place(pid, float(g.x), float(g.y), name))
             departs.append(default_depart)
+            modes.append(_file_mode(row.get(cfg.mode_field), cfg.mode, pid, file))
     ids = [p.id for p in places]
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})
         raise InputDataError(f"{what} ids are not unique: {', '.join(dup)}")
-    return places, departs
+    return places, departs, modes
+
+
+def _file_mode(value: Any, default: str, pid: str, file: Path) -> str:
+    """A point file's travel mode attribute (missing or empty: ``default``)."""
+    if value is None or (isinstance(value, float) and math.isnan(value)) or str(value).strip() == "":
+        return default
+    mode = str(value).strip().lower()
+    if mode not in get_args(Mode):
+        raise InputDataError(f"{file.name}: point {pid!r} has travel mode {value!r}; use one of "
+                             f"{', '.join(get_args(Mode))}")
+    return mode
 
 
 def _road_graph(ctx: StepContext[Config]) -> Any:
@@ -106,13 +134,33 @@ def _road_graph(ctx: StepContext[Config]) -> Any:
     raise ConfigError("routing: no road graph: add a road_graph step (roads section) or set routing.road_vectors")
 
 
-def _check_snaps(planner: RoutePlanner, places: list[Place], max_m: float) -> None:
+def _arrival(ctx: StepContext[Config], crs: Any) -> tuple[np.ndarray | None, Any]:
+    """The arrival raster that closes the roads, or (None, None): a plan without fire."""
+    cfg = ctx.config
+    name = cfg.arrival_raster
+    if cfg.fire != "none" and name in ctx.inputs:
+        return read_arrival_minutes(ctx.inputs[name], crs)
+    why = ("routing.fire is 'none'" if cfg.fire == "none"
+           else "the workflow has no fire forecast (no fire_spread section)")
+    ctx.warn(f"routing without fire: {why}; the routes are a static evacuation plan that nothing closes, "
+             "with no safety margin against a fire", kind="no_fire")
+    return None, None
+
+
+def _check_snaps(ctx: StepContext[Config], planner: RoutePlanner, places: list[Place], max_m: float) -> None:
+    warn_m = ctx.config.snap_warning_m
+    assert planner.clock is not None
     for p in places:
         sn = planner.snap(p.x, p.y)
+        where = planner.clock.where(p.x, p.y)
         if sn.distance_m > max_m:
             raise InputDataError(
-                f"routing: point {p.id!r} ({p.name or 'unnamed'}) is {sn.distance_m:.0f} m from the nearest road "
-                f"(max_snap_distance_m = {max_m:.0f}); check its coordinates (lon/lat order?)")
+                f"routing: point {p.id!r} ({p.name or 'unnamed'}, at {where}) is {sn.distance_m:.0f} m from the "
+                f"nearest road (max_snap_distance_m = {max_m:.0f}); check its coordinates (lon/lat order?)")
+        if sn.distance_m > warn_m:
+            ctx.warn(f"point {p.id!r} ({p.name or 'unnamed'}, at {where}) is {sn.distance_m:.0f} m from the road "
+                     f"it is routed from (snap_warning_m = {warn_m:.0f}); the first or last "
+                     f"{sn.distance_m:.0f} m are off the road network", kind="snap")
 
 
 def _finite(v: float, digits: int = 1) -> float | None:
@@ -120,60 +168,100 @@ def _finite(v: float, digits: int = 1) -> float | None:
 
 
 def _summary(ctx: StepContext[Config], csr: CSRGraph, planner: RoutePlanner,
-             results: list[EvacuationResult]) -> dict[str, Any]:
+             results: list[EvacuationResult], modes: list[str]) -> dict[str, Any]:
     cfg = ctx.config
     return {
         "reference_time": ctx.reference_time.isoformat(),
-        "mode": cfg.mode, "safety_margin_s": cfg.safety_margin_s, "arrival_raster": cfg.arrival_raster,
+        "mode": cfg.mode, "safety_margin_s": cfg.safety_margin_s,
+        "arrival_raster": cfg.arrival_raster if planner.arrival_min is not None else None,
         "graph": {"nodes": csr.n_nodes, "edges": csr.n_slots,
                   "edges_reached_by_fire": int(np.isfinite(planner.closes).sum())},
         "evacuees": [{
-            "start_id": r.start.id, "status": r.status, "message": r.message,
+            "start_id": r.start.id, "mode": mode, "status": r.status, "message": r.message,
             "latest_safe_departure_s": r.latest_departure_s if math.isfinite(r.latest_departure_s) else None,
             "blocked": r.blocked, "shelter_in_place": r.shelter_in_place,
             "routes": [{"shelter_id": x.shelter_id, "rank": x.rank, "travel_time_s": round(x.travel_time_s, 1),
                         "length_m": round(x.length_m, 1), "min_slack_s": _finite(x.min_slack_s),
                         "min_fire_distance_m": _finite(x.min_fire_distance_m)}
-                       for x in r.routes]} for r in results],
+                       for x in r.routes]} for r, mode in zip(results, modes, strict=True)],
     }
+
+
+def _route_by_mode(ctx: StepContext[Config], G: Any, csr: CSRGraph, starts: list[Place], departs: list[float],
+                   modes: list[str], shelters: list[Place], arrival: np.ndarray | None, agrid: Any,
+                   clock: Any) -> tuple[RoutePlanner, Any, list[EvacuationResult]]:
+    """Route the evacuees grouped by travel mode, one planner (and graph view) per mode.
+
+    Returns the planner of the section's mode (view ``csr``), its latest departures (the
+    trigger points) and the results in the order of ``starts``.
+    """
+    cfg = ctx.config
+    groups: dict[str, list[int]] = {cfg.mode: []}
+    for i, m in enumerate(modes):
+        groups.setdefault(m, []).append(i)
+    results: list[Any] = [None] * len(starts)
+    main: tuple[RoutePlanner, Any] | None = None
+    for mode, idx in groups.items():
+        view = csr if mode == cfg.mode else CSRGraph.from_networkx(G, mode=mode)
+        travel = TravelModel.for_mode(mode, cfg.speeds_mps if mode == cfg.mode else None,
+                                      use_edge_speed=cfg.use_edge_speed)
+        ctx.progress(f"{mode}: {view.n_slots} directed edges of the road graph open to it; "
+                     "edge closing times from the fire arrival raster")
+        planner = RoutePlanner(view, travel, arrival_min=arrival, grid=agrid, safety_margin_s=cfg.safety_margin_s,
+                               sample_spacing_m=cfg.sample_spacing_m)
+        planner.clock = clock
+        group = [starts[i] for i in idx]
+        _check_snaps(ctx, planner, [*group, *shelters], cfg.max_snap_distance_m)
+        latest = planner.latest_departures(shelters, group)
+        if mode == cfg.mode:
+            main = planner, latest
+        if group:
+            ctx.progress(f"routing {len(group)} evacuee(s) ({mode}) to {len(shelters)} shelter(s)")
+            routed = planner.route_many(group, shelters, depart_s=[departs[i] for i in idx], k=cfg.alternatives,
+                                        max_overlap=cfg.max_overlap, penalty=cfg.penalty, latest=latest)
+            for i, r in zip(idx, routed, strict=True):
+                results[i] = r
+    assert main is not None
+    return main[0], main[1], results
 
 
 def run_routing(ctx: StepContext[Config]) -> dict[str, Path]:
     """Step ``routing``: escape routes for every start point ahead of the predicted fire."""
     cfg = ctx.config
-    csr = CSRGraph.from_networkx(_road_graph(ctx))
+    G = _road_graph(ctx)
+    csr = CSRGraph.from_networkx(G, mode=cfg.mode)
     ctx.progress(f"road graph: {csr.n_nodes} nodes, {csr.n_slots} directed edges (CSR in {csr.build_seconds:.2f} s)")
     gcrs = CRS.from_user_input(csr.crs)
-    arrival, agrid = read_arrival_minutes(ctx.inputs[cfg.arrival_raster], gcrs)
+    arrival, agrid = _arrival(ctx, gcrs)
 
     ref = ctx.reference_time
     depart0 = (cfg.departure - ref).total_seconds() if cfg.departure is not None else 0.0
-    starts, departs = read_points(cfg.starts, cfg.starts_file, cfg, gcrs, "start", ref, depart0, ctx.aoi.crs)
+    starts, departs, modes = read_points_modes(cfg.starts, cfg.starts_file, cfg, gcrs, "start", ref, depart0,
+                                               ctx.aoi.crs)
     shelters, _ = read_points(cfg.shelters, cfg.shelters_file, cfg, gcrs, "shelter", ref, depart0, ctx.aoi.crs)
     if not starts or not shelters:
         raise InputDataError("routing: the start/shelter files gave no points")
 
-    travel = TravelModel.for_mode(cfg.mode, cfg.speeds_mps, use_edge_speed=cfg.use_edge_speed)
-    ctx.progress("edge closing times from the fire arrival raster")
-    planner = RoutePlanner(csr, travel, arrival_min=arrival, grid=agrid, safety_margin_s=cfg.safety_margin_s,
-                           sample_spacing_m=cfg.sample_spacing_m)
-    _check_snaps(planner, [*starts, *shelters], cfg.max_snap_distance_m)
-    ctx.progress(f"routing {len(starts)} evacuee(s) to {len(shelters)} shelter(s)")
-    latest = planner.latest_departures(shelters, starts)
-    results = planner.route_many(starts, shelters, depart_s=departs, k=cfg.alternatives,
-                                 max_overlap=cfg.max_overlap, penalty=cfg.penalty, latest=latest)
+    centre = ctx.aoi.geometry.centroid
+    clock = clock_for(ref, ctx.aoi.crs, centre.x, centre.y)
+    planner, latest, results = _route_by_mode(ctx, G, csr, starts, departs, modes, shelters, arrival, agrid, clock)
     lat, nxt, idx, _ = latest
     for r in results:
         ctx.progress(r.message)
+        if r.status != "ok":
+            text = r.message.removeprefix(f"{r.start.id}: ")
+            who = f"{r.start.name} ({r.start.id})" if r.start.name else r.start.id
+            ctx.warn(f"{who}: {text}", kind="trapped")
 
     out: dict[str, Path] = {}
     out[P.ROUTES_GEOJSON] = write_routes_geojson(ctx.path("routes.geojson"), results, gcrs, ref)
     layers = routing_layers(planner, results, shelters, ref, trigger=(lat, nxt, idx))
     out[P.ROUTING_VECTORS] = write_routing_gpkg(ctx.path("work/routing.gpkg"), layers)
-    out[P.ROUTING_SUMMARY] = write_json(ctx.path("work/routing_summary.json"), _summary(ctx, csr, planner, results))
+    out[P.ROUTING_SUMMARY] = write_json(ctx.path("work/routing_summary.json"),
+                                        _summary(ctx, csr, planner, results, modes))
     if cfg.quicklook:
         out[P.ROUTING_QUICKLOOK] = plot_routes(
             ctx.path("quicklooks/routes.png"), planner, results, shelters, arrival_min=arrival, grid=agrid,
             title=f"{ctx.name}: escape routes ({cfg.mode}, margin {cfg.safety_margin_s:.0f} s) over "
-                  f"{cfg.arrival_raster}", synthetic=ctx.synthetic)
+                  f"{cfg.arrival_raster if arrival is not None else 'no fire forecast'}", synthetic=ctx.synthetic)
     return out

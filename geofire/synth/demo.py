@@ -14,7 +14,7 @@ key                       file (relative to ``out_dir``)
 ``uav_road_lines``        ``uav/uav_road_lines.geojson`` (centrelines, ``condition`` good/poor)
 ``roads``                 ``roads.geojson`` (whole-AOI road network, ``highway`` tag)
 ``shelters``              ``shelters.geojson`` (points with ``name``)
-``evacuees``              ``evacuees.geojson`` (start points on roads, ``name``)
+``evacuees``              ``evacuees.geojson`` (start points on roads, ``name``, ``people``, ``mode``)
 ``truth``                 ``generation.json`` (stamp + ground truth: fire, wind, places, hashes)
 ``truth_landcover`` ...   ``truth/landcover.tif``, ``burned.tif``, ``active_fire.tif``, ``smoke.tif``
 ``quicklook``             ``quicklook.png`` (labelled overview map, marked SYNTHETIC)
@@ -50,7 +50,7 @@ from geofire.errors import InputDataError
 
 log = logging.getLogger(__name__)
 
-GENERATOR_VERSION = "1"
+GENERATOR_VERSION = "2"  # 2: evacuees carry their travel mode
 DEFAULT_SEED = 20220824
 PLATFORM = "Sentinel-2A"
 #: MGRS tile of the site: zone 48, band R, 100 km square X (easting 600-700 km), U.
@@ -299,7 +299,7 @@ def _generate_into(root: Path, seed: int) -> dict[str, Any]:
                 for i, it in enumerate(items)]
 
     out["shelters"] = _write_geojson(root / "shelters.geojson", "shelters", _points(shel, ["kind", "capacity"]))
-    out["evacuees"] = _write_geojson(root / "evacuees.geojson", "evacuees", _points(evac, ["people"]))
+    out["evacuees"] = _write_geojson(root / "evacuees.geojson", "evacuees", _points(evac, ["people", "mode"]))
 
     # labelled overview map
     from geofire.aoi import to_crs

@@ -239,11 +239,11 @@ def shelters(roads: list[Way]) -> list[dict[str, Any]]:
 def evacuees(roads: list[Way]) -> list[dict[str, Any]]:
     by = {w.name: w for w in roads}
     return [
-        {"name": "Orchard workers", "people": 6, "uv": by["Orchard track"].coords[-1]},
-        {"name": "Hikers", "people": 3, "uv": by["Forest track"].coords[-1]},
-        {"name": "Village A residents", "people": 120,
+        {"name": "Orchard workers", "people": 6, "mode": "walk", "uv": by["Orchard track"].coords[-1]},
+        {"name": "Hikers", "people": 3, "mode": "walk", "uv": by["Forest track"].coords[-1]},
+        {"name": "Village A residents", "people": 120, "mode": "walk",
          "uv": _nearest_vertex(by["South-east valley road"], *tsp(600, 850))},
-        {"name": "Car on valley road", "people": 2,
+        {"name": "Car on valley road", "people": 2, "mode": "drive",
          "uv": _nearest_vertex(by["South-east valley road"], *tsp(-300, 1150))},
     ]
 

@@ -62,6 +62,7 @@ class StepRecord:
     message: str = ""
     used_inputs: list[str] = field(default_factory=list)  # upstream logical names the step read
     output_fingerprints: dict[str, str] = field(default_factory=dict)  # content hashes when written
+    notices: list[dict[str, str]] = field(default_factory=list)  # partial results: {kind, message}
 
 
 @dataclass
@@ -75,7 +76,14 @@ class RunResult:
 
     @property
     def outputs(self) -> dict[str, Path]:
+        """Every file of the run by product name."""
         return {k: self.run_dir / v for r in self.steps for k, v in r.outputs.items()}
+
+    @property
+    def notices(self) -> list[tuple[str, str, str]]:
+        """Partial results of the run, ``(step, kind, message)``, in step order (reused steps
+        included: their results are still partial)."""
+        return [(r.name, n["kind"], n["message"]) for r in self.steps for n in r.notices]
 
 
 def versions() -> dict[str, str]:
@@ -403,7 +411,7 @@ def _try_reuse(step: Step, key: str, used: list[str], prev_dir: Path | None, old
         _link_or_copy(prev_dir / rel, run_dir / rel)
     return StepRecord(step.name, "skipped", round(time.perf_counter() - t0, 3), dict(outputs), key,
                       f"unchanged since run {prev_dir.name}", used_inputs=sorted(set(used)),
-                      output_fingerprints=dict(recorded))
+                      output_fingerprints=dict(recorded), notices=list(old.get("notices", [])))
 
 
 class _TrackingInputs(dict[str, Path]):
@@ -480,7 +488,8 @@ def _run_step(step: Step, wf: Workflow, aoi: Any, run_dir: Path, produced: dict[
         if not p.exists():
             raise RuntimeError(f"step {step.name} reported output {name} = {p}, but it was not written")
     return StepRecord(step.name, "ran", round(time.perf_counter() - t0, 3), rel, "",
-                      used_inputs=sorted(inputs.used))
+                      used_inputs=sorted(inputs.used),
+                      notices=[{"kind": n.kind, "message": n.message} for n in ctx.notices])
 
 
 def _check_declared(step: Step, wf: Workflow, out: dict[str, Path]) -> None:
