@@ -142,3 +142,30 @@ def test_bad_checkpoints_and_names():
 def test_lite_is_small():
     m = build_model("dlinknet18_lite")
     assert count_parameters(m) < 2_000_000  # < 8 MB float32: fits the 25 MB package budget
+
+
+class _Payload:
+    """Unpickling this runs code (what a hostile checkpoint would do): it makes a folder."""
+
+    def __init__(self, marker: str):
+        self.marker = marker
+
+    def __reduce__(self):
+        import os
+
+        return (os.mkdir, (self.marker,))
+
+
+def test_a_checkpoint_that_would_run_code_is_refused(tmp_path):
+    import torch
+
+    from geofire.errors import InputDataError
+    from geofire.roads.checkpoints import read_checkpoint
+
+    marker = tmp_path / "the-payload-ran"
+    bad = tmp_path / "evil.pt"
+    torch.save({"format": "geofire-roads-1", "state_dict": {}, "extra": _Payload(str(marker))}, bad)
+    assert not marker.exists()
+    with pytest.raises(InputDataError, match="refused: the checkpoint holds Python objects"):
+        read_checkpoint(bad)
+    assert not marker.exists()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
+import pickle
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -57,7 +58,13 @@ def read_checkpoint(path: str | os.PathLike[str]) -> dict[str, Any]:
     if not p.exists():
         raise InputDataError(f"{p}: checkpoint not found")
     try:
-        ck = torch.load(p, map_location="cpu", weights_only=False)
+        # weights only: a checkpoint is data; unpickling arbitrary objects would run their code
+        ck = torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        raise InputDataError(
+            f"{p}: refused: the checkpoint holds Python objects besides tensors and plain values, and "
+            "loading them would run code from the file. Save only the weights "
+            "(torch.save(model.state_dict(), path)) or a geofire checkpoint (geofire roads train)") from exc
     except Exception as exc:
         raise InputDataError(f"{p}: not a PyTorch checkpoint ({exc})") from exc
     if not isinstance(ck, dict):

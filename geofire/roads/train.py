@@ -334,7 +334,7 @@ def _resume_state(last_p: Path, model: Any, opt: Any, rng: np.random.Generator, 
     """Load model, optimiser and random states from the checkpoint ``last_p``; returns its train state."""
     import torch
 
-    ck = torch.load(last_p, map_location=device, weights_only=False)
+    ck = torch.load(last_p, map_location=device, weights_only=True)  # data only, never code
     model.load_state_dict(ck["state_dict"])
     opt.load_state_dict(ck["optimizer"])
     state: dict[str, Any] = ck["train_state"]
@@ -377,7 +377,7 @@ def _update_schedule(model: Any, opt: Any, state: dict[str, Any], rec: dict[str,
         state["no_improve"] += 1
     if state["no_improve"] > patience:
         # reference schedule: reload the best weights, lr / 5
-        ck = torch.load(best_p, map_location=device, weights_only=False)
+        ck = torch.load(best_p, map_location=device, weights_only=True)
         model.load_state_dict(ck["state_dict"])
         state["lr"] /= 5.0
         for g in opt.param_groups:
