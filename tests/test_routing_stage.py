@@ -214,3 +214,28 @@ def test_fire_raster_in_another_crs_than_the_graph(tmp_path):
         s2 = [r["min_slack_s"] for r in other[sid]["routes"]]
         if s1 and s1[0] is not None:
             assert s2[0] == pytest.approx(s1[0], rel=0.05, abs=600), sid
+
+
+def test_a_shelter_in_the_fire_is_never_a_destination(tmp_path):
+    """The fire starts at one shelter: it is dropped (said on the terminal); a group standing in
+    the fire at departure is reported as trapped; with only that shelter the run refuses."""
+    from geofire.errors import InputDataError
+    from geofire.stages.routing_steps import run_routing
+
+    wf = _workflow(tmp_path, starts=[{"id": "dalmorton", "name": "Dalmorton", "lon": 152.47, "lat": -29.89},
+                                     {"id": "camp", "name": "Camp at the fire", "lon": 152.735, "lat": -29.930,
+                                      "depart": "2019-09-12T01:00:00Z"}])
+    aoi, fire = _fire(tmp_path, wf, lonlat=(152.735, -29.930))  # the fire starts at the Nymboida shelter
+    ctx = make_context(wf, "routing", aoi=aoi, run_dir=tmp_path / "run", inputs={"fire_arrival": fire})
+    run_routing(ctx)
+    kinds = [(n.kind, n.message) for n in ctx.notices]
+    assert any(k == "shelter" and "Nymboida (nymboida" in m and "not used as a destination" in m for k, m in kinds)
+    assert any(k == "trapped" and m.startswith("Camp at the fire (camp") and "inside the forecast fire" in m
+               for k, m in kinds)
+    summary = json.loads((tmp_path / "run" / "work" / "routing_summary.json").read_text())
+    used = {r["shelter_id"] for e in summary["evacuees"] for r in e["routes"]}
+    assert "nymboida" not in used
+    only = _workflow(tmp_path, shelters=[{"id": "nymboida", "name": "Nymboida", "lon": 152.735, "lat": -29.930}])
+    ctx = make_context(only, "routing", aoi=aoi, run_dir=tmp_path / "run2", inputs={"fire_arrival": fire})
+    with pytest.raises(InputDataError, match="every shelter .* is in the forecast fire"):
+        run_routing(ctx)

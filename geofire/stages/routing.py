@@ -91,6 +91,9 @@ class Config(Section):
     road_vectors: InputPath | None = Field(
         None, description="Road vector file (OSM .pbf, GeoJSON, GPKG) to build the graph from when the "
         "workflow has no road_graph step")
+    shelters_may_burn: bool = Field(
+        False, description="Keep shelters that are on fire before anyone can leave for them (fire-rated refuges); "
+        "default: such a shelter is no destination, and the terminal says so")
     snap_warning_m: float = Field(
         200.0, gt=0, description="A point farther than this from the road it snaps to is reported on the terminal")
     max_snap_distance_m: float = Field(

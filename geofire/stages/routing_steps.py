@@ -17,14 +17,14 @@ from geofire.roads.graph_io import read_graph
 from geofire.roads.vector import graph_from_vectors
 from geofire.routing.csr import CSRGraph
 from geofire.routing.evacuation import EvacuationResult, Place, RoutePlanner, TravelModel
-from geofire.routing.fire_arrival import read_arrival_minutes
+from geofire.routing.fire_arrival import point_arrival_s, read_arrival_minutes
 from geofire.routing.output import (
     plot_routes,
     routing_layers,
     write_routes_geojson,
     write_routing_gpkg,
 )
-from geofire.routing.wording import clock_for
+from geofire.routing.wording import Clock, clock_for
 from geofire.stages.contract import StepContext
 from geofire.stages.routing import Config, Mode, PointSpec
 from geofire.vectors import read_vectors
@@ -132,6 +132,44 @@ def _road_graph(ctx: StepContext[Config]) -> Any:
         ctx.progress(f"building the road graph from {cfg.road_vectors.name}")
         return graph_from_vectors(cfg.road_vectors, crs=ctx.aoi.crs)
     raise ConfigError("routing: no road graph: add a road_graph step (roads section) or set routing.road_vectors")
+
+
+def _shelters_outside_fire(ctx: StepContext[Config], shelters: list[Place], arrival: np.ndarray, grid: Any,
+                           clock: Clock, first_departure_s: float) -> list[Place]:
+    """Drop the shelters that burn before anyone could leave for them (a place on fire is no
+    shelter) and say when the fire reaches the others; ``shelters_may_burn`` keeps them all
+    (fire-rated refuges)."""
+    cfg = ctx.config
+    burn = point_arrival_s(arrival, grid, np.array([s.x for s in shelters]), np.array([s.y for s in shelters]))
+    kept: list[Place] = []
+    for sh, t in zip(shelters, burn, strict=True):
+        who = f"shelter {sh.name or sh.id} ({sh.id}, at {clock.where(sh.x, sh.y)})"
+        if not np.isfinite(t) or cfg.shelters_may_burn:
+            kept.append(sh)
+        elif t <= first_departure_s + cfg.safety_margin_s:
+            ctx.warn(f"{who} is in the forecast fire from {clock.when(float(t))}, before anyone can leave for it "
+                     "(+ the safety margin): not used as a destination (a fire-rated refuge: "
+                     "routing.shelters_may_burn: true)", kind="shelter")
+        else:
+            kept.append(sh)
+            ctx.warn(f"{who} is reached by the forecast fire at {clock.when(float(t))}: groups sent there must "
+                     "move on before then", kind="shelter")
+    if not kept:
+        raise InputDataError(
+            f"routing: every shelter ({', '.join(s.id for s in shelters)}) is in the forecast fire before anyone can "
+            "leave for it, so no group has a safe destination. Add shelters outside the fire, or set "
+            "routing.shelters_may_burn: true for fire-rated refuges")
+    return kept
+
+
+def _starts_in_fire(ctx: StepContext[Config], starts: list[Place], departs: list[float], arrival: np.ndarray,
+                    grid: Any, clock: Clock) -> None:
+    """Say which groups stand where the fire already is when they leave."""
+    burn = point_arrival_s(arrival, grid, np.array([s.x for s in starts]), np.array([s.y for s in starts]))
+    for st, t, dep in zip(starts, burn, departs, strict=True):
+        if np.isfinite(t) and t <= dep:
+            ctx.warn(f"{st.name or st.id} ({st.id}, at {clock.where(st.x, st.y)}) is inside the forecast fire when "
+                     f"leaving at {clock.when(dep)} (the fire is there from {clock.when(float(t))})", kind="trapped")
 
 
 def _arrival(ctx: StepContext[Config], crs: Any) -> tuple[np.ndarray | None, Any]:
@@ -244,6 +282,9 @@ def run_routing(ctx: StepContext[Config]) -> dict[str, Path]:
 
     centre = ctx.aoi.geometry.centroid
     clock = clock_for(ref, ctx.aoi.crs, centre.x, centre.y)
+    if arrival is not None:
+        shelters = _shelters_outside_fire(ctx, shelters, arrival, agrid, clock, min(departs))
+        _starts_in_fire(ctx, starts, departs, arrival, agrid, clock)
     planner, latest, results = _route_by_mode(ctx, G, csr, starts, departs, modes, shelters, arrival, agrid, clock)
     lat, nxt, idx, _ = latest
     for r in results:
