@@ -12,9 +12,9 @@ arrival - safety margin"):
 
 Travel times do not depend on the entry time and closing times are deadlines, so the network is
 FIFO and a label-setting earliest-arrival A* is exact (see :mod:`geofire.routing.kernels`).
-Points (start positions, shelters) are snapped onto the nearest edge, which is split at the
-snap point (the traveller neither jumps to a far node nor ignores the fire on the part of the
-edge it actually drives).
+Points (start positions, shelters) are snapped onto the nearest edge joined to the road network
+(:meth:`RoutePlanner.snap_reachable`), which is split at the snap point (the traveller neither
+jumps to a far node nor ignores the fire on the part of the edge it actually drives).
 
 Beyond the fastest route: ``k`` diverse fire-valid alternatives (penalty method, Akgun,
 Erkut & Batta 2000, "On finding dissimilar paths", EJOR 121), per-route slack and closest
@@ -173,7 +173,36 @@ class Place:
 
 @dataclass(frozen=True)
 class Snap:
-    """A point snapped onto the nearest edge: slot ``slot`` (a->b) at ``frac`` of its geometry."""
+    """A point snapped onto an edge: slot ``slot`` (a->b) at ``frac`` of its geometry.
+
+    Parameters
+    ----------
+    x, y
+        The snapped point on the edge, map units (metres).
+    distance_m
+        Distance from the point to ``(x, y)``, metres.
+    slot, twin
+        The CSR slot snapped to and its reverse slot (-1 if none).
+    frac
+        Fraction (0-1) along the slot's geometry.
+    node
+        Node position if the point falls on an end node (within 1 cm), else -1.
+    nearest_m
+        Distance to the plain nearest edge, metres (``distance_m`` unless ``moved``; NaN if
+        not recorded).
+    moved
+        The point was snapped past its nearest edge onto one joined to the main network
+        (:meth:`RoutePlanner.snap_reachable`).
+    component_nodes
+        Nodes in the strongly connected component of the snapped edge (the smaller one of its
+        two end nodes' components); 0 if not recorded.
+    small_component
+        The snapped edge lies outside the main network and every component of at least
+        :attr:`RoutePlanner.min_component_nodes` nodes (no such edge was near enough).
+    reachable_m
+        Distance to the nearest edge joined to the main network, metres (``inf`` if none; NaN if
+        not recorded).
+    """
 
     x: float
     y: float
@@ -182,6 +211,11 @@ class Snap:
     twin: int
     frac: float
     node: int  # node position if the point falls on an end node, else -1
+    nearest_m: float = math.nan
+    moved: bool = False
+    component_nodes: int = 0
+    small_component: bool = False
+    reachable_m: float = math.nan
 
 
 @dataclass
@@ -383,6 +417,16 @@ class RoutePlanner:
                                     csr.n_nodes)
         return self._twin
 
+    #: Strongly connected components of at least this many nodes count as joined to the road
+    #: network for :meth:`snap_reachable` (as does the largest one, whatever its size).
+    min_component_nodes: int = 10
+    #: :meth:`snap_reachable` goes past the nearest edge (``d0`` m away) only to an edge at most
+    #: ``max(snap_detour_factor * d0, d0 + snap_detour_m)`` metres away.
+    snap_detour_factor: float = 2.0
+    snap_detour_m: float = 200.0
+    _scc: tuple[np.ndarray, np.ndarray] | None = None
+    _reach_tree: tuple[int, Any, np.ndarray, np.ndarray] | None = None
+
     def snap(self, x: float, y: float) -> Snap:
         """Snap a map point onto the nearest edge (its projection on the edge geometry).
 
@@ -409,8 +453,14 @@ class RoutePlanner:
             raise InputDataError("the road graph has no edges to snap to")
         if self._tree is None:
             self._tree = shapely.STRtree(self._oriented_geoms())
+        return self._snap_on(int(self._tree.nearest(shapely.Point(x, y))), x, y)
+
+    def _snap_on(self, s: int, x: float, y: float) -> Snap:
+        """Project map point ``(x, y)`` onto slot ``s``."""
+        import shapely
+
+        csr = self.csr
         p = shapely.Point(x, y)
-        s = int(self._tree.nearest(p))
         g = self._geom(s)
         L = g.length
         d_along = g.project(p)
@@ -423,6 +473,104 @@ class RoutePlanner:
             node, frac = int(csr.heads[s]), 1.0
         return Snap(x=float(q.x), y=float(q.y), distance_m=float(p.distance(q)), slot=s,
                     twin=int(self.twin[s]), frac=float(frac), node=node)
+
+    def strong_components(self) -> tuple[np.ndarray, np.ndarray]:
+        """Strongly connected components of the graph view (along the allowed directions).
+
+        Returns
+        -------
+        label : numpy.ndarray
+            (n,) component of every node.
+        size : numpy.ndarray
+            Number of nodes of every component.
+        """
+        if self._scc is None:
+            from scipy.sparse import csr_matrix
+            from scipy.sparse.csgraph import connected_components
+
+            csr = self.csr
+            n = csr.n_nodes
+            g = csr_matrix((np.ones(csr.n_slots, dtype=np.int8),
+                            (np.asarray(csr.tails, dtype=np.int64), np.asarray(csr.heads, dtype=np.int64))),
+                           shape=(n, n))
+            _, label = connected_components(g, directed=True, connection="strong")
+            self._scc = label, np.bincount(label)
+        return self._scc
+
+    def _joined_nodes(self) -> np.ndarray:
+        """bool per node: in the largest strong component or one of >= min_component_nodes nodes."""
+        label, size = self.strong_components()
+        big = size >= self.min_component_nodes
+        big[int(np.argmax(size))] = True
+        return big[label]
+
+    def _reachable_index(self) -> tuple[Any, np.ndarray, np.ndarray]:
+        """(STRtree of the slots whose both ends are joined, those slots, joined per node)."""
+        if self._reach_tree is None or self._reach_tree[0] != self.min_component_nodes:
+            import shapely
+
+            csr = self.csr
+            joined = self._joined_nodes()
+            slots = np.flatnonzero(joined[csr.tails] & joined[csr.heads])
+            geoms = self._oriented_geoms()
+            tree = shapely.STRtree([geoms[i] for i in slots])
+            self._reach_tree = (self.min_component_nodes, tree, slots, joined)
+        return self._reach_tree[1], self._reach_tree[2], self._reach_tree[3]
+
+    def snap_reachable(self, x: float, y: float) -> Snap:
+        """Snap a map point onto the nearest edge joined to the road network (starts and shelters).
+
+        The rule: the nearest edge whose two end nodes both lie in the largest strongly
+        connected component of the view or in one of at least :attr:`min_component_nodes`
+        nodes, so that a start can leave it and a shelter be arrived at along the allowed
+        directions (no 2-node island, no one-way road into a dead end or out of nowhere). When
+        that edge is more than ``max(snap_detour_factor * d0, d0 + snap_detour_m)`` metres away
+        (``d0``: the plain nearest edge, :meth:`snap`), the nearest edge is kept and the snap
+        says ``small_component``.
+
+        Parameters
+        ----------
+        x, y
+            Map coordinates in the graph's CRS.
+
+        Returns
+        -------
+        Snap
+            As :meth:`snap`, with ``nearest_m``, ``moved``, ``component_nodes``,
+            ``small_component`` and ``reachable_m`` filled in.
+
+        Raises
+        ------
+        InputDataError
+            If the graph has no edges.
+        """
+        from dataclasses import replace
+
+        import shapely
+
+        csr = self.csr
+        near = self.snap(x, y)
+        tree, slots, joined = self._reachable_index()
+        label, size = self.strong_components()
+
+        def comp_nodes(sn: Snap) -> int:
+            if sn.node >= 0:
+                return int(size[label[sn.node]])
+            return int(min(size[label[csr.tails[sn.slot]]], size[label[csr.heads[sn.slot]]]))
+
+        d0 = near.distance_m
+        ok = joined[near.node] if near.node >= 0 else joined[csr.tails[near.slot]] and joined[csr.heads[near.slot]]
+        if ok:
+            return replace(near, nearest_m=d0, component_nodes=comp_nodes(near), reachable_m=d0)
+        if slots.size == 0:
+            return replace(near, nearest_m=d0, component_nodes=comp_nodes(near), small_component=True,
+                           reachable_m=math.inf)
+        alt = self._snap_on(int(slots[int(tree.nearest(shapely.Point(x, y)))]), x, y)
+        limit = max(self.snap_detour_factor * d0, d0 + self.snap_detour_m)
+        if alt.distance_m > limit:
+            return replace(near, nearest_m=d0, component_nodes=comp_nodes(near), small_component=True,
+                           reachable_m=alt.distance_m)
+        return replace(alt, nearest_m=d0, moved=True, component_nodes=comp_nodes(alt), reachable_m=alt.distance_m)
 
     def _base(self, s: int) -> int:
         """The physical road piece of slot ``s``: the smaller of it and its twin slot."""
@@ -506,8 +654,8 @@ class RoutePlanner:
             L = self._geom(sn.slot).length
             return v, L, sn.frac * L
 
-        shelter_snaps = [self.snap(p.x, p.y) for p in shelters]
-        start_snaps = [self.snap(p.x, p.y) for p in starts]
+        shelter_snaps = [self.snap_reachable(p.x, p.y) for p in shelters]
+        start_snaps = [self.snap_reachable(p.x, p.y) for p in starts]
         shelter_nodes: list[int] = []
         for sn in shelter_snaps:
             if sn.node >= 0:

@@ -186,19 +186,48 @@ def _arrival(ctx: StepContext[Config], crs: Any) -> tuple[np.ndarray | None, Any
 
 
 def _check_snaps(ctx: StepContext[Config], planner: RoutePlanner, places: list[Place], max_m: float) -> None:
+    """Check how the points snap onto the road graph (as the routing snaps them).
+
+    Parameters
+    ----------
+    ctx
+        The step context (warnings of kind ``"snap"``).
+    planner
+        The planner of the points' travel mode (its view, its clock).
+    places
+        Starts and shelters.
+    max_m
+        Largest distance (m) from a point to its nearest road.
+
+    Raises
+    ------
+    geofire.errors.InputDataError
+        If a point is more than ``max_m`` metres from every road.
+    """
     warn_m = ctx.config.snap_warning_m
     assert planner.clock is not None
     for p in places:
-        sn = planner.snap(p.x, p.y)
+        sn = planner.snap_reachable(p.x, p.y)
         where = planner.clock.where(p.x, p.y)
-        if sn.distance_m > max_m:
+        who = f"point {p.id!r} ({p.name or 'unnamed'}, at {where})"
+        if sn.nearest_m > max_m:
             raise InputDataError(
-                f"routing: point {p.id!r} ({p.name or 'unnamed'}, at {where}) is {sn.distance_m:.0f} m from the "
+                f"routing: {who} is {sn.nearest_m:.0f} m from the "
                 f"nearest road (max_snap_distance_m = {max_m:.0f}); check its coordinates (lon/lat order?)")
         if sn.distance_m > warn_m:
-            ctx.warn(f"point {p.id!r} ({p.name or 'unnamed'}, at {where}) is {sn.distance_m:.0f} m from the road "
+            ctx.warn(f"{who} is {sn.distance_m:.0f} m from the road "
                      f"it is routed from (snap_warning_m = {warn_m:.0f}); the first or last "
                      f"{sn.distance_m:.0f} m are off the road network", kind="snap")
+        if sn.moved:
+            ctx.warn(f"{who} is snapped onto a road {sn.distance_m:.0f} m away, not onto the nearest road "
+                     f"{sn.nearest_m:.0f} m away: that one is cut off from the road network along the "
+                     f"{planner.travel.mode} directions (a small island or a one-way dead end)", kind="snap")
+        elif sn.small_component:
+            far = (f"the nearest road joined to the main network is {sn.reachable_m:.0f} m away, too far to use"
+                   if math.isfinite(sn.reachable_m) else "no road is joined to the main network")
+            ctx.warn(f"{who} snaps {sn.distance_m:.0f} m onto a road of a small piece of the road network "
+                     f"({sn.component_nodes} node(s) connected along the {planner.travel.mode} directions); "
+                     f"{far}: routes from or to it may not exist", kind="snap")
 
 
 def _finite(v: float, digits: int = 1) -> float | None:
