@@ -824,7 +824,7 @@ class RoutePlanner:
         tails = np.asarray(csr.tails, dtype=np.int64)
         seeds: set[int] = set()
         for sh in shelters:
-            sn = self.snap(sh.x, sh.y)
+            sn = self.snap_reachable(sh.x, sh.y)  # as the routing snaps it
             if sn.node >= 0:
                 seeds.add(int(sn.node))
             seeds.add(int(tails[sn.slot]))  # along the snapped edge towards the shelter
