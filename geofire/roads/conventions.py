@@ -37,10 +37,16 @@ Edges (``where`` is ``(u, v, key)``)
   ``name``.
 * ``source`` (where present): ``str``. ``layer`` (where present): integer (vertical level).
 * ``osmid`` (where present): an integer or string id, or a non-empty list of them.
-* ``speed_mps``, ``base_speed_mps``, ``walk_speed_mps`` (where present): finite, > 0, m/s.
+* ``speed_mps``, ``base_speed_mps``, ``walk_speed_mps``, ``walk_speed_reverse_mps`` (where
+  present): finite, > 0, m/s (``walk_speed_reverse_mps``: walking against the edge's direction,
+  written with a DEM, :func:`geofire.roads.condition.apply_walk_slope`).
 * ``travel_time_s``, ``walk_time_s`` (where present): finite, > 0, seconds; equal to
   ``length / speed_mps`` and ``length / walk_speed_mps`` within ``length_rtol`` where that speed
   is present.
+* ``speed_kph``, ``travel_time`` (where present; osmnx's names, ``osmnx.routing.add_edge_speeds``
+  / ``add_edge_travel_times``): finite, > 0, km/h and seconds; ``speed_kph`` equal to
+  ``speed_mps * 3.6`` and ``travel_time`` to ``length / speed_mps`` within ``length_rtol`` where
+  ``speed_mps`` is present (else ``travel_time`` to ``length / (speed_kph / 3.6)``).
 * ``ndvi``, ``ndvi_p80`` (where present): real numbers in [-1, 1], NaN where no NDVI pixel was
   found.
 * ``condition`` (where present): ``"good"``, ``"poor"`` or ``"unknown"``; ``"unknown"`` exactly
@@ -69,11 +75,13 @@ __all__ = ["GraphProblem", "validate_graph", "CONDITIONS"]
 CONDITIONS: frozenset[str] = frozenset({"good", "poor", "unknown"})
 
 _BOOL_ATTRS = ("oneway", "reversed", "bridge", "tunnel", "gap_bridged")
-_SPEED_ATTRS = ("speed_mps", "base_speed_mps", "walk_speed_mps")
+_SPEED_ATTRS = ("speed_mps", "base_speed_mps", "walk_speed_mps", "walk_speed_reverse_mps")
 _TIME_ATTRS = {"travel_time_s": "speed_mps", "walk_time_s": "walk_speed_mps"}
+_OSMNX_ATTRS = ("speed_kph", "travel_time")
 _NDVI_ATTRS = ("ndvi", "ndvi_p80")
 _EDGE_ATTRS = frozenset({"geometry", "length", "highway", "name", "source", "layer", "osmid",
-                         "condition", *_BOOL_ATTRS, *_SPEED_ATTRS, *_TIME_ATTRS, *_NDVI_ATTRS})
+                         "condition", *_BOOL_ATTRS, *_SPEED_ATTRS, *_TIME_ATTRS, *_OSMNX_ATTRS,
+                         *_NDVI_ATTRS})
 _NODE_ATTRS = frozenset({"x", "y", "street_count"})
 _REAL_TYPES = frozenset({float, int, np.float64, np.float32, np.int64, np.int32})
 _MISSING_TEXT = frozenset({"nan", "none", "null", "na", "n/a"})
@@ -327,14 +335,21 @@ def _check_length(where: list[Any], cols: _Columns, glen: np.ndarray, tol: float
 def _check_times(where: list[Any], cols: _Columns, length: np.ndarray, rtol: float, m: int,
                  out: list[GraphProblem]) -> None:
     """Check the speeds (m/s) and the travel times (s) derived from them and ``length`` (m)."""
+    def derived(name: str, unit: str, expect: np.ndarray, formula: str, changed: str) -> np.ndarray:
+        got = _positive(name, unit, where, cols, m, out)
+        bad = np.isfinite(got) & np.isfinite(expect) & (np.abs(got - expect) > rtol * expect)
+        for i in _idx(bad):
+            out.append(GraphProblem("edge", where[i], name, f"{got[i]:.6g} {unit} is not {formula} = "
+                                    f"{expect[i]:.6g} {unit}; recompute it after changing {changed}"))
+        return got
+
     speeds = {s: _positive(s, "m/s", where, cols, m, out) for s in _SPEED_ATTRS}
     for t, s in _TIME_ATTRS.items():
-        tt = _positive(t, "s", where, cols, m, out)
-        expect = length / speeds[s]
-        bad = np.isfinite(tt) & np.isfinite(expect) & (np.abs(tt - expect) > rtol * expect)
-        for i in _idx(bad):
-            out.append(GraphProblem("edge", where[i], t, f"{tt[i]:.6g} s is not length / {s} = {expect[i]:.6g} s; "
-                                    "recompute it after changing a length or speed"))
+        derived(t, "s", length / speeds[s], f"length / {s}", "a length or speed")
+    mps = speeds["speed_mps"]
+    kph = derived("speed_kph", "km/h", 3.6 * mps, "speed_mps * 3.6", "speed_mps")
+    derived("travel_time", "s", length / np.where(np.isfinite(mps), mps, kph / 3.6), "length / speed_mps",
+            "a length or speed")
 
 
 def _check_flags(where: list[Any], cols: _Columns, m: int, out: list[GraphProblem]) -> dict[str, np.ndarray]:

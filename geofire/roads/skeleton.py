@@ -22,7 +22,7 @@
 
 The graph follows osmnx conventions (``nx.MultiDiGraph``, both directions per road,
 ``graph["crs"]``, node ``x``/``y``/``street_count``, edge ``geometry``/``length``/``reversed``/
-``highway`` = ``"road"``/``speed_mps``/``travel_time_s``).
+``highway`` = ``"road"``/``speed_mps``/``travel_time_s``, and osmnx's ``speed_kph``/``travel_time``).
 """
 
 from __future__ import annotations
@@ -588,6 +588,7 @@ def clean_graph(G: nx.MultiGraph, *, crs: Any, params: GraphParams | None = None
             continue
         base = {"length": length, "highway": "road", "oneway": False,
                 "speed_mps": prm.speed_mps, "travel_time_s": length / prm.speed_mps,
+                "speed_kph": prm.speed_mps * 3.6, "travel_time": length / prm.speed_mps,
                 "source": "segmentation"}
         if d.get("bridged"):
             base["gap_bridged"] = True

@@ -13,7 +13,8 @@ of the data unless told), nodes with ``x``, ``y``, ``street_count``; one edge pe
 vehicle may drive (two-way roads get both, like ``osmnx.graph_from_xml``), each with
 ``geometry`` (LineString in the graph CRS, in travel direction), ``length`` (m), ``highway``,
 ``name``, ``oneway``, ``reversed``, ``osmid`` (source feature id or list of ids), ``bridge``,
-``tunnel``, ``layer``, ``speed_mps``, ``travel_time_s`` and the travel-mode rules
+``tunnel``, ``layer``, ``speed_mps``, ``travel_time_s`` (and osmnx's ``speed_kph``, ``travel_time``, the
+same speed and time in osmnx's units) and the travel-mode rules
 ``access_drive``, ``access_walk``, ``access_bicycle`` (may the mode use the way at all) and
 ``oneway_bicycle`` (does the one-way rule bind cyclists too). ``oneway`` (and so which
 directions get an edge) is the *car* rule; a mode-aware view
@@ -872,6 +873,8 @@ def _edge_attributes(attrs: dict[str, list[Any]], f: int, feats: list[int], leng
         "layer": attrs["layer"][f],
         "speed_mps": float(speed),
         "travel_time_s": length / float(speed),
+        "speed_kph": float(speed) * 3.6,
+        "travel_time": length / float(speed),
         **{f"access_{m}": bool(attrs[f"access_{m}"][f]) for m in MODES},
         "oneway_bicycle": bool(attrs["oneway_bicycle"][f]),
     }
