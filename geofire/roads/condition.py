@@ -20,7 +20,17 @@ speed, Browning et al. 2006) times 0.8 on poor roads (``walk_factor_poor``).
 
 Edge attributes written: ``ndvi`` (median, NaN if unknown), ``ndvi_p80``, ``condition``,
 ``base_speed_mps`` (the speed before condition), ``speed_mps``, ``travel_time_s``,
-``walk_speed_mps``, ``walk_time_s``.
+``walk_speed_mps``, ``walk_time_s``, and osmnx's ``speed_kph`` (``speed_mps`` * 3.6) and
+``travel_time`` (s, = ``travel_time_s``) so that osmnx functions (``osmnx.routing.shortest_path``
+with ``weight="travel_time"``...) work on the graph as it is.
+
+Slope (:func:`apply_walk_slope`, with a DEM): walking speed follows Tobler's hiking function
+W = 6 exp(-3.5 |dh/dx + 0.05|) km/h (Tobler 1993, *Three presentations on geographical analysis
+and modeling*, NCGIA technical report 93-1), scaled so that flat ground keeps the condition's
+walking speed: each edge is cut into pieces about a DEM pixel long, each piece walked at
+``walk_speed_mps`` * W(grade) / W(0), the times summed. It writes ``walk_speed_mps`` /
+``walk_time_s`` for the edge's direction (its geometry's) and ``walk_speed_reverse_mps`` for
+walking it the other way.
 """
 
 from __future__ import annotations
@@ -28,7 +38,7 @@ from __future__ import annotations
 import logging
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,7 +49,7 @@ import numpy as np
 from geofire.errors import ConfigError, InputDataError, MissingBandsError
 
 __all__ = ["ConditionParams", "ndvi", "ndvi_from_s2_stack", "write_ndvi_raster", "assess_condition",
-           "edge_ndvi_stats"]
+           "edge_ndvi_stats", "tobler_speed_kmh", "apply_walk_slope"]
 
 log = logging.getLogger(__name__)
 
@@ -175,12 +185,7 @@ def assess_condition(G: nx.MultiDiGraph, ndvi_arr: np.ndarray | None, grid: Any 
 
     prm = params or ConditionParams()
     edges = list(G.edges(keys=True, data=True))
-    geoms = []
-    for u, v, _k, d in edges:
-        g = d.get("geometry")
-        if g is None:
-            g = shapely.linestrings([(G.nodes[u]["x"], G.nodes[u]["y"]), (G.nodes[v]["x"], G.nodes[v]["y"])])
-        geoms.append(g)
+    geoms = _edge_geometries(G, edges)
     stats = np.full((len(edges), 2), np.nan)
     if ndvi_arr is not None and grid is not None and edges:
         if ndvi_arr.shape != grid.shape:
@@ -229,7 +234,113 @@ def assess_condition(G: nx.MultiDiGraph, ndvi_arr: np.ndarray | None, grid: Any 
         d["base_speed_mps"] = base
         d["speed_mps"] = base * fd
         d["travel_time_s"] = length / d["speed_mps"]
+        d["speed_kph"] = d["speed_mps"] * 3.6
+        d["travel_time"] = d["travel_time_s"]
         d["walk_speed_mps"] = prm.walk_speed_mps * fw
         d["walk_time_s"] = length / d["walk_speed_mps"]
     log.info("road condition: %s", counts)
     return G
+
+
+def tobler_speed_kmh(grade: np.ndarray | float) -> np.ndarray:
+    """Tobler's hiking function: walking speed on a slope (Tobler 1993).
+
+    Parameters
+    ----------
+    grade : numpy.ndarray or float
+        Rise over run, dh/dx (dimensionless; negative downhill).
+
+    Returns
+    -------
+    numpy.ndarray
+        W = 6 exp(-3.5 |grade + 0.05|), km/h (6 km/h at a 5 % downhill grade, 5.04 km/h on
+        flat ground).
+    """
+    return 6.0 * np.exp(-3.5 * np.abs(np.asarray(grade, dtype=np.float64) + 0.05))
+
+
+def _tobler_factor(grade: np.ndarray) -> np.ndarray:
+    """W(grade) / W(0): 1 on flat ground, about 1.19 at -5 %, about 0.71 at +10 %."""
+    return tobler_speed_kmh(grade) / (6.0 * math.exp(-3.5 * 0.05))
+
+
+def _edge_geometries(G: nx.MultiDiGraph, edges: Sequence[tuple[Any, Any, Any, dict[str, Any]]]) -> list[Any]:
+    """Each edge's geometry, the straight ``u``->``v`` line where it has none."""
+    import shapely
+
+    geoms = []
+    for u, v, _k, d in edges:
+        g = d.get("geometry")
+        if g is None:
+            g = shapely.linestrings([(G.nodes[u]["x"], G.nodes[u]["y"]), (G.nodes[v]["x"], G.nodes[v]["y"])])
+        geoms.append(g)
+    return geoms
+
+
+def apply_walk_slope(G: nx.MultiDiGraph, elevation: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                     spacing_m: float) -> int:
+    """Walking speeds and times from slope (Tobler's hiking function) on every edge, in place.
+
+    Run it after :func:`assess_condition`: an edge's ``walk_speed_mps`` then is its walking
+    speed on flat ground, which W(grade) / W(0) (:func:`tobler_speed_kmh`) scales per piece of the
+    edge. Pieces whose ends have no elevation count as flat.
+
+    Parameters
+    ----------
+    G : networkx.MultiDiGraph
+        The road graph (projected CRS, metres), edges with ``length`` (m) and ``walk_speed_mps``
+        (m/s, flat ground).
+    elevation : callable
+        ``elevation(x, y)``: ground height in metres at arrays of graph coordinates, NaN where
+        unknown.
+    spacing_m : float
+        Length of the pieces, metres (about a DEM pixel); an edge has at least one piece.
+
+    Returns
+    -------
+    int
+        The number of edges with at least one piece on the DEM (the others keep flat speeds).
+
+    Raises
+    ------
+    ConfigError
+        If ``spacing_m`` is not > 0.
+    """
+    import shapely
+
+    if not (spacing_m > 0 and math.isfinite(spacing_m)):
+        raise ConfigError(f"the slope sampling spacing must be > 0 m, got {spacing_m}")
+    edges = list(G.edges(keys=True, data=True))
+    if not edges:
+        return 0
+    geoms = np.array(_edge_geometries(G, edges), dtype=object)
+    glen = shapely.length(geoms)
+    n_pieces = np.maximum(1, np.ceil(glen / spacing_m)).astype(np.int64)
+    first = np.r_[0, np.cumsum(n_pieces + 1)[:-1]]
+    frac = np.arange(int((n_pieces + 1).sum())) - np.repeat(first, n_pieces + 1)
+    frac = frac / np.repeat(n_pieces, n_pieces + 1)
+    pts = shapely.line_interpolate_point(np.repeat(geoms, n_pieces + 1), frac, normalized=True)
+    xy = shapely.get_coordinates(pts)
+    z = np.asarray(elevation(xy[:, 0], xy[:, 1]), dtype=np.float64)
+    dz = np.diff(z)
+    keep = np.ones(dz.size, dtype=bool)
+    keep[(first + n_pieces)[:-1]] = False  # the step from one edge's last point to the next edge's first
+    dz = dz[keep]
+    length = np.array([float(d["length"]) for *_, d in edges])
+    dx = np.repeat(length / n_pieces, n_pieces)
+    known = np.isfinite(dz)
+    grade = np.where(known, dz / np.maximum(dx, 1e-9), 0.0)
+    starts = np.r_[0, np.cumsum(n_pieces)[:-1]]
+    flat = np.repeat([float(d["walk_speed_mps"]) for *_, d in edges], n_pieces)
+    t_fwd = np.add.reduceat(dx / (flat * _tobler_factor(grade)), starts)
+    t_rev = np.add.reduceat(dx / (flat * _tobler_factor(-grade)), starts)
+    on_dem = np.add.reduceat(known.astype(np.int64), starts) > 0
+    for (*_, d), ln, tf, tr in zip(edges, length, t_fwd, t_rev, strict=True):
+        d["walk_time_s"] = float(tf)
+        d["walk_speed_mps"] = float(ln / tf)
+        d["walk_speed_reverse_mps"] = float(ln / tr)
+    n_on = int(on_dem.sum())
+    if n_on < len(edges):
+        log.warning("walking slope: %d of %d road edges lie outside the DEM (or on its no-data): walked as "
+                    "flat ground", len(edges) - n_on, len(edges))
+    return n_on

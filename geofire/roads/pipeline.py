@@ -22,7 +22,7 @@ import numpy as np
 from geofire.errors import ConfigError, InputDataError
 
 __all__ = ["resolve_bands", "segment_ortho", "build_road_graph", "mask_on_metric_grid", "plot_road_graph",
-           "VectorOptions"]
+           "VectorOptions", "dem_elevation"]
 
 log = logging.getLogger(__name__)
 
@@ -204,6 +204,72 @@ def mask_on_metric_grid(mask_path: str | os.PathLike[str], crs: Any) -> tuple[np
     return out, g2
 
 
+def dem_elevation(dem_path: str | os.PathLike[str], crs: Any,
+                  bounds: tuple[float, float, float, float]) -> tuple[Callable[[np.ndarray, np.ndarray], np.ndarray],
+                                                                       float]:
+    """Ground height from a DEM at points in another CRS, bilinear between pixel centres.
+
+    Reads only the DEM window around ``bounds`` (2 pixels of margin); points are carried into
+    the DEM's CRS, so the DEM may be in any CRS (geographic included) and is not resampled.
+
+    Parameters
+    ----------
+    dem_path : str or os.PathLike
+        DEM raster, heights in metres (its nodata and NaN are unknown).
+    crs : Any
+        CRS of the points (the road graph's, projected, metres).
+    bounds : tuple of float
+        (minx, miny, maxx, maxy) of the points, in ``crs``.
+
+    Returns
+    -------
+    tuple of (callable, float)
+        ``elevation(x, y)`` (arrays in ``crs`` -> heights in metres, NaN outside the DEM or on
+        its no-data) and the DEM's pixel size in metres.
+
+    Raises
+    ------
+    InputDataError
+        If the file is not a raster or does not overlap ``bounds``.
+    """
+    from pyproj import CRS, Transformer
+
+    from geofire.grid import GeoGrid, open_raster
+
+    src = CRS.from_user_input(crs)
+    with open_raster(dem_path) as ds:
+        full = GeoGrid.from_dataset(ds)
+        tr = Transformer.from_crs(src, full.crs, always_xy=True) if full.crs != src else None
+        b = tr.transform_bounds(*bounds, densify_pts=21) if tr is not None else bounds
+        try:
+            win = full.window_for_bounds(b, margin=2 * max(full.res))
+        except InputDataError as exc:
+            raise InputDataError(f"roads.dem {dem_path} does not cover the road graph: {exc}") from exc
+        grid = full.window_grid(win)
+        arr = ds.read(1, window=win, masked=True).astype(np.float64).filled(np.nan)
+    H, W = arr.shape
+    if H == 0 or W == 0:
+        raise InputDataError(f"roads.dem {dem_path} does not cover the road graph (bounds {bounds})")
+    pixel_m = _metric_res(grid)
+
+    def elevation(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        if tr is not None:
+            x, y = tr.transform(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        r, c = grid.map_to_pixel(x, y)
+        outside = (r < -0.5) | (r > H - 0.5) | (c < -0.5) | (c > W - 0.5) | ~np.isfinite(r) | ~np.isfinite(c)
+        r = np.clip(np.nan_to_num(r), 0.0, H - 1.0)
+        c = np.clip(np.nan_to_num(c), 0.0, W - 1.0)
+        r0 = np.minimum(np.floor(r).astype(np.int64), max(H - 2, 0))
+        c0 = np.minimum(np.floor(c).astype(np.int64), max(W - 2, 0))
+        r1, c1 = np.minimum(r0 + 1, H - 1), np.minimum(c0 + 1, W - 1)
+        fr, fc = r - r0, c - c0
+        z = ((arr[r0, c0] * (1 - fc) + arr[r0, c1] * fc) * (1 - fr)
+             + (arr[r1, c0] * (1 - fc) + arr[r1, c1] * fc) * fr)
+        return np.where(outside, np.nan, z)
+
+    return elevation, pixel_m
+
+
 @dataclass
 class VectorOptions:
     """Road vector input of :func:`build_road_graph` (see
@@ -246,6 +312,7 @@ def build_road_graph(
     quicklook_path: str | os.PathLike[str] | None = None,
     synthetic: bool = False,
     title: str = "",
+    dem_path: str | os.PathLike[str] | None = None,
 ) -> tuple[Path, dict[str, Any]]:
     """Road graph from a mask and/or vectors, rated by NDVI, written with ``write_graph``.
 
@@ -277,20 +344,27 @@ def build_road_graph(
         Mark the graph (and quicklook) as built from synthetic input.
     title
         Quicklook title.
+    dem_path
+        DEM raster (heights in metres, any CRS): walking speeds per edge and direction from
+        slope (:func:`geofire.roads.condition.apply_walk_slope`, Tobler's hiking function);
+        without it walking is on flat ground.
 
     Returns
     -------
     tuple of (Path, dict)
         The written graph and a summary: ``nodes``, ``edges``, ``length_km``,
         ``components``, ``conditions`` (edge count per condition) and
-        ``length_km_by_source``.
+        ``length_km_by_source``; with a DEM also ``walk_slope`` (``edges_on_dem``,
+        ``sample_spacing_m``).
 
     Raises
     ------
     ConfigError
         If neither ``mask_path`` nor ``vectors`` is given.
+    InputDataError
+        If the DEM does not cover the road graph.
     """
-    from geofire.roads.condition import assess_condition
+    from geofire.roads.condition import apply_walk_slope, assess_condition
     from geofire.roads.graph_io import write_graph
     from geofire.roads.merge import merge_graphs, physical_edges, reproject_graph
     from geofire.roads.skeleton import mask_to_graph
@@ -317,6 +391,15 @@ def build_road_graph(
     assert G is not None
     ndvi_arr, ndvi_grid = ndvi if ndvi is not None else (None, None)
     assess_condition(G, ndvi_arr, ndvi_grid, condition_params)
+    slope: dict[str, Any] | None = None
+    if dem_path is not None and G.number_of_edges():
+        import shapely
+
+        pts = shapely.points([(float(d["x"]), float(d["y"])) for _, d in G.nodes(data=True)])
+        lines = [d["geometry"] for *_, d in G.edges(data=True) if d.get("geometry") is not None]
+        x0, y0, x1, y1 = (float(b) for b in shapely.total_bounds(np.array([*pts, *lines], dtype=object)))
+        elevation, pixel_m = dem_elevation(dem_path, crs, (x0, y0, x1, y1))
+        slope = {"edges_on_dem": apply_walk_slope(G, elevation, pixel_m), "sample_spacing_m": round(pixel_m, 3)}
     if synthetic:
         G.graph["synthetic"] = True
     path = write_graph(G, out_path)
@@ -332,6 +415,7 @@ def build_road_graph(
         "length_km": round(sum(d["length"] for *_, d in phys) / 1000.0, 3),
         "components": nx.number_weakly_connected_components(G) if G.number_of_nodes() else 0,
         "conditions": cond, "length_km_by_source": {k: round(v, 3) for k, v in src_km.items()},
+        **({"walk_slope": slope} if slope is not None else {}),
     }
     if quicklook_path is not None:
         plot_road_graph(G, quicklook_path, title=title, synthetic=synthetic, background=ndvi)

@@ -21,6 +21,11 @@ bicycle    ``access_bicycle``           as the car, plus the reverse slot where
 
 An edge without the mode's ``access_<mode>`` attribute (graphs built before the rules
 existed, segmentation roads) is used as it is, in its own direction only, as without a mode.
+
+A reverse slot carries the edge's attributes, except the walking speed: ``walk_speed_mps`` of a
+reverse slot is the edge's ``walk_speed_reverse_mps`` where it has one (walking speeds from
+slope, :func:`geofire.roads.condition.apply_walk_slope`: uphill one way is downhill the other),
+else its ``walk_speed_mps``. The two edges of a two-way road each keep their own.
 """
 
 from __future__ import annotations
@@ -42,6 +47,9 @@ __all__ = ["CSRGraph", "CSR_MODES"]
 CSR_MODES: tuple[str, ...] = ("drive", "walk", "bicycle")
 
 log = logging.getLogger(__name__)
+
+#: Edge attribute a reverse slot takes in place of the named one (the speed against the edge).
+_REVERSE_ATTRS: dict[str, str] = {"walk_speed_mps": "walk_speed_reverse_mps"}
 
 
 @dataclass
@@ -201,7 +209,8 @@ class CSRGraph:
         -------
         CSRGraph
             The CSR view: one slot per used edge and direction; a slot added against an
-            edge's direction has the reversed geometry, the edge's length and attributes, and
+            edge's direction has the reversed geometry, the edge's length and attributes (its
+            ``walk_speed_reverse_mps`` as ``walk_speed_mps`` where present), and
             :attr:`edge_index` of that edge.
 
         Raises
@@ -261,7 +270,7 @@ class CSRGraph:
                 sedge.append(i)
                 geoms.append(shapely.reverse(geom) if rev else geom)
                 for c in attrs:
-                    cols[c].append(d.get(c))
+                    cols[c].append(d.get(_REVERSE_ATTRS.get(c, c), d.get(c)) if rev else d.get(c))
             n_added += both
         arr_attrs = {c: np.array(vals, dtype=object)
                      for c, vals in cols.items() if any(val is not None for val in vals)}

@@ -6,7 +6,8 @@ Steps (in order):
   ``rasters/road_mask.tif`` (uint8 1 road / 0 / 255 no data) and, when the ortho has a NIR
   band, ``rasters/uav_ndvi.tif``; all on the ortho's own grid. Runs when ``roads.ortho`` is set.
 * ``road_graph``: road mask (skeleton -> graph) and/or road vectors (OSM, EMS, GeoJSON...),
-  merged (vector wins), each edge rated by NDVI (UAV NDVI or Sentinel-2 ``s2_stack``) ->
+  merged (vector wins), each edge rated by NDVI (UAV NDVI or Sentinel-2 ``s2_stack``), walking
+  speeds from slope when ``roads.dem`` is set ->
   ``work/road_graph.gpkg`` (layers ``road_nodes``, ``road_edges``), ``work/road_graph_summary.json``,
   ``quicklooks/road_graph.png``.
 
@@ -105,6 +106,9 @@ class Config(Section):
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="Torch device (auto: CUDA when present)")
     threads: int | None = Field(None, ge=1, description="CPU threads for torch (default: torch's choice)")
     vectors: VectorRoads | None = Field(None, description="Road vectors (OSM, EMS transportationL, ...)")
+    dem: InputPath | None = Field(
+        None, description="DEM GeoTIFF (heights in metres, any CRS): walking speed per edge and direction from "
+        "slope (Tobler's hiking function, flat ground = condition.walk_speed_mps); default: flat ground")
     ndvi_source: Literal["auto", "uav", "s2", "none"] = Field(
         "auto", description="NDVI for road condition: uav (ortho NIR/red), s2 (B08/B04 of the satellite "
         "step's s2_stack), auto (uav if the ortho has NIR, else s2 if present), none")
@@ -142,7 +146,7 @@ class Config(Section):
 
 
 def _files(cfg: Config) -> list[Path]:
-    files = [p for p in (cfg.ortho,) if p is not None]
+    files = [p for p in (cfg.ortho, cfg.dem) if p is not None]
     if cfg.vectors is not None:
         files.append(cfg.vectors.path)
     from geofire.errors import InputDataError

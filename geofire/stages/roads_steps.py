@@ -104,7 +104,7 @@ def run_road_graph(ctx: StepContext[Config]) -> dict[str, Path]:
         graph_params=cfg.graph.params(), merge_tolerance_m=cfg.graph.merge_tolerance_m, ndvi=_ndvi(ctx),
         condition_params=condition_params(cfg),
         quicklook_path=ctx.path("quicklooks/road_graph.png") if cfg.quicklook else None,
-        synthetic=ctx.synthetic, title=f"{ctx.name}: road graph by NDVI condition",
+        synthetic=ctx.synthetic, title=f"{ctx.name}: road graph by NDVI condition", dem_path=cfg.dem,
     )
     out = {P.ROAD_GRAPH: path, P.ROAD_GRAPH_SUMMARY: write_json(ctx.path("work/road_graph_summary.json"), summary)}
     if cfg.quicklook:
