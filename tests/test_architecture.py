@@ -26,8 +26,8 @@ PKG = Path(geofire.__file__).parent
 LAYERS = ["geofire.cli", "geofire.workflow", "geofire.stages", "geofire.export", "geofire.routing",
           "geofire.spread", "geofire.roads", "geofire.fire", "geofire.sentinel2"]
 #: The geo core every layer builds on; it imports none of the layers.
-CORE = ["geofire.config", "geofire.errors", "geofire.grid", "geofire.aoi", "geofire.products",
-        "geofire.jsonio", "geofire.vectors"]
+CORE = ["geofire.config", "geofire.errors", "geofire.grid", "geofire.aoi", "geofire.products", "geofire.layers",
+        "geofire.jsonio", "geofire.vectors", "geofire.heap"]
 
 
 def _modules() -> list[str]:

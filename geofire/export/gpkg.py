@@ -24,6 +24,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from geofire import layers as L
 from geofire.errors import InputDataError
 from geofire.grid import atomic_output
 
@@ -39,17 +40,17 @@ LAYER_SOURCES: dict[str, tuple[str, str]] = {
     "smoke": ("fire_vectors", "work/fire.gpkg"),
     "fire_source": ("fire_vectors", "work/fire.gpkg"),
     "plume": ("fire_vectors", "work/fire.gpkg"),
-    "fire_isochrones": ("fire_spread_vectors", "work/fire_spread.gpkg"),
-    "road_edges": ("road_graph", "work/road_graph.gpkg"),
-    "road_nodes": ("road_graph", "work/road_graph.gpkg"),
-    "routes": ("routing_vectors", "work/routing.gpkg"),
-    "shelters": ("routing_vectors", "work/routing.gpkg"),
-    "trigger_points": ("routing_vectors", "work/routing.gpkg"),
-    "evacuees": ("routing_vectors", "work/routing.gpkg"),
+    L.FIRE_ISOCHRONES: ("fire_spread_vectors", "work/fire_spread.gpkg"),
+    L.ROAD_EDGES: ("road_graph", "work/road_graph.gpkg"),
+    L.ROAD_NODES: ("road_graph", "work/road_graph.gpkg"),
+    L.ROUTES: ("routing_vectors", "work/routing.gpkg"),
+    L.SHELTERS: ("routing_vectors", "work/routing.gpkg"),
+    L.TRIGGER_POINTS: ("routing_vectors", "work/routing.gpkg"),
+    L.EVACUEES: ("routing_vectors", "work/routing.gpkg"),
 }
 #: Drawing order in a map, bottom first.
-LAYER_ORDER = ["smoke", "burned_area", "fire_isochrones", "active_fire", "plume", "road_edges", "road_nodes",
-               "fire_source", "routes", "trigger_points", "evacuees", "shelters"]
+LAYER_ORDER = [L.SMOKE, L.BURNED_AREA, L.FIRE_ISOCHRONES, L.ACTIVE_FIRE, L.PLUME, L.ROAD_EDGES, L.ROAD_NODES,
+               L.FIRE_SOURCE, L.ROUTES, L.TRIGGER_POINTS, L.EVACUEES, L.SHELTERS]
 #: Column names holding times.
 TIME_FIELDS = ("observed_at", "valid_at", "depart_at", "depart", "eta", "arrive_at", "arrival_at", "leave_by",
                "closes_at", "sensing_time", "latest_departure", "latest_safe_departure")
@@ -196,12 +197,12 @@ def prepare_layers(layers: Mapping[str, Any], *, reference_time: datetime | None
             if when is not None:
                 gdf["observed_at"] = pd.Series([pd.Timestamp(when)] * len(gdf), index=gdf.index,
                                                dtype="datetime64[ms, UTC]")
-        if name == "fire_isochrones" and "minutes" not in gdf.columns:
+        if name == L.FIRE_ISOCHRONES and "minutes" not in gdf.columns:
             if "valid_at" in gdf.columns and reference_time is not None:
                 gdf["minutes"] = (gdf["valid_at"] - pd.Timestamp(reference_time)).dt.total_seconds() / 60.0
             elif "arrival_min" in gdf.columns:
                 gdf["minutes"] = gdf["arrival_min"].astype(float)
-        if name == "routes" and len(gdf) and ETA_LABEL_FIELD not in gdf.columns:
+        if name == L.ROUTES and len(gdf) and ETA_LABEL_FIELD not in gdf.columns:
             gdf[ETA_LABEL_FIELD] = _eta_labels(gdf, reference_time)
         out[name] = gdf
     return out
@@ -267,9 +268,9 @@ def write_styled_gpkg(path: str | Path, layers: Mapping[str, Any], styles: Mappi
     with atomic_output(dst) as tmp:
         for i, (name, gdf) in enumerate(layers.items()):
             if len(gdf) == 0 and gdf.geometry.geom_type.dropna().empty:
-                geometry_type = {"routes": "LineString", "road_edges": "LineString", "plume": "LineString",
-                                 "shelters": "Point", "trigger_points": "Point", "road_nodes": "Point",
-                                 "evacuees": "Point", "fire_source": "Point"}.get(name, "MultiPolygon")
+                geometry_type = {L.ROUTES: "LineString", L.ROAD_EDGES: "LineString", L.PLUME: "LineString",
+                                 L.SHELTERS: "Point", L.TRIGGER_POINTS: "Point", L.ROAD_NODES: "Point",
+                                 L.EVACUEES: "Point", "fire_source": "Point"}.get(name, "MultiPolygon")
             else:
                 geometry_type = None
             kw: dict[str, Any] = {"layer": name, "driver": "GPKG", "engine": "pyogrio"}

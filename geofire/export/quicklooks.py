@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from geofire import layers as L
 from geofire.export import figures as F
 
 __all__ = ["draw_all", "s2_views", "road_condition", "fire_spread", "routes_figure", "overview", "fire_route_gif",
@@ -457,7 +458,7 @@ def overview(path: Path, layers: Mapping[str, Any], fire: FireTimes, *, crs: Any
                 rgb = np.dstack([_stretch(a) for a in _read_display(ds, idx)])
                 b = ds.bounds
                 ax.imshow(rgb, extent=F.imshow_extent((b.left, b.bottom, b.right, b.top)), zorder=0)
-    iso = layers.get("fire_isochrones")
+    iso = layers.get(L.FIRE_ISOCHRONES)
     if iso is not None and len(iso) and "minutes" in iso:
         import matplotlib
 
@@ -476,20 +477,20 @@ def overview(path: Path, layers: Mapping[str, Any], fire: FireTimes, *, crs: Any
         if g is not None and len(g):
             g.plot(ax=ax, color=col, alpha=0.55 if lname != "active_fire" else 0.9, edgecolor="none", zorder=3)
             handles.append(F.patch_handle(lab, col, alpha=0.7))
-    _draw_roads(ax, layers.get("road_edges"))
-    if layers.get("road_edges") is not None:
-        handles += _road_handles(layers.get("road_edges"))
+    _draw_roads(ax, layers.get(L.ROAD_EDGES))
+    if layers.get(L.ROAD_EDGES) is not None:
+        handles += _road_handles(layers.get(L.ROAD_EDGES))
     src = layers.get("fire_source")
     if src is not None and len(src):
         ax.plot(src.geometry.x, src.geometry.y, "*", color=C["fire"], markersize=14, markeredgecolor="yellow", zorder=9)
         handles.append(F.marker_handle("fire source", C["fire"], marker="*", size=11, edgecolor="yellow"))
-    routes = layers.get("routes")
+    routes = layers.get(L.ROUTES)
     if routes is not None and len(routes):
         sel = routes[routes["fire_aware"] != False] if "fire_aware" in routes else routes  # noqa: E712
-        _draw_routes(ax, sel, layers.get("shelters"))
+        _draw_routes(ax, sel, layers.get(L.SHELTERS))
         handles += _route_handles()
-    elif layers.get("shelters") is not None:
-        _draw_routes(ax, None, layers.get("shelters"))
+    elif layers.get(L.SHELTERS) is not None:
+        _draw_routes(ax, None, layers.get(L.SHELTERS))
         handles.append(F.marker_handle("shelter", C["shelter"]))
     _finish(fig, ax, handles, crs=crs, synthetic=synthetic, source=source)
     return F.save_figure(fig, path, dpi=dpi)
@@ -522,7 +523,7 @@ def fire_route_gif(path: Path, fire: FireTimes, layers: Mapping[str, Any], *, cr
 
     from geofire.grid import atomic_output
 
-    routes = layers.get("routes")
+    routes = layers.get(L.ROUTES)
     if routes is not None and "fire_aware" in routes:
         routes = routes[routes["fire_aware"] != False]  # noqa: E712
     dep_eta: list[tuple[float, float]] = []
@@ -553,7 +554,7 @@ def fire_route_gif(path: Path, fire: FireTimes, layers: Mapping[str, Any], *, cr
     for t in times:
         fig, ax = F.map_axes(extent=extent, crs=crs, title=f"Fire and escape routes at +{t:.0f} min "
                              f"({ref + pd.Timedelta(minutes=t):%H:%M} UTC)", facecolor="black", figsize=(7.4, 6.0))
-        _draw_roads(ax, layers.get("road_edges"), poor_casing="#444444", lw=1.2)
+        _draw_roads(ax, layers.get(L.ROAD_EDGES), poor_casing="#444444", lw=1.2)
         if fire.available:
             fire.draw(ax, t, zorder=6, alpha=0.6)
         if routes is not None and len(routes):
@@ -563,11 +564,11 @@ def fire_route_gif(path: Path, fire: FireTimes, layers: Mapping[str, Any], *, cr
                     continue
                 p = _position(g, t, dep, eta, vt)
                 ax.plot(p.x, p.y, "o", color=C["start"], markersize=8, markeredgecolor="white", zorder=10)
-        shel = layers.get("shelters")
+        shel = layers.get(L.SHELTERS)
         if shel is not None and len(shel):
             ax.plot(shel.geometry.x, shel.geometry.y, "o", color=C["shelter"], markersize=9, markeredgecolor="black",
                     zorder=9, linestyle="none")
-        _finish(fig, ax, [*_road_handles(layers.get("road_edges")), F.patch_handle("fire", C["fire"], alpha=0.6),
+        _finish(fig, ax, [*_road_handles(layers.get(L.ROAD_EDGES)), F.patch_handle("fire", C["fire"], alpha=0.6),
                           F.line_handle("route", C["route"], ls="--"),
                           F.marker_handle("traveller", C["start"], edgecolor="white"),
                           F.marker_handle("shelter", C["shelter"])], crs=crs, synthetic=synthetic, source=source)
@@ -624,7 +625,7 @@ def draw_all(run_dir: Path, layers: Mapping[str, Any], *, rasters: Sequence[Path
         from geofire.grid import GeoGrid
 
         crs = GeoGrid.from_file(rasters[0]).crs
-    fire = FireTimes(by_stem.get("fire_arrival"), layers.get("fire_isochrones"))
+    fire = FireTimes(by_stem.get("fire_arrival"), layers.get(L.FIRE_ISOCHRONES))
     s2_bounds = None
     if s2_stack is not None:
         from geofire.grid import GeoGrid
@@ -639,7 +640,7 @@ def draw_all(run_dir: Path, layers: Mapping[str, Any], *, rasters: Sequence[Path
         log.info("no quicklooks: nothing to draw")
         return out
     src = source or ("synthetic scene" if synthetic else "")
-    edges = layers.get("road_edges")
+    edges = layers.get(L.ROAD_EDGES)
     jobs: list[tuple[str, Any]] = []
     if s2_stack is not None:
         jobs.append(("quicklook_s2_views", lambda: s2_views(qdir / "map_s2_views.png", s2_stack, crs=crs,
@@ -654,10 +655,10 @@ def draw_all(run_dir: Path, layers: Mapping[str, Any], *, rasters: Sequence[Path
         jobs.append(("quicklook_fire_spread", lambda: fire_spread(
             qdir / "map_fire_spread.png", fire, edges, crs=crs, synthetic=synthetic, reference_time=reference_time,
             extent=extent, source=src, dpi=dpi)))
-    routes = layers.get("routes")
+    routes = layers.get(L.ROUTES)
     if routes is not None and len(routes):
         jobs.append(("quicklook_routes", lambda: routes_figure(
-            qdir / "map_routes.png", routes, layers.get("shelters"), edges, fire, crs=crs, synthetic=synthetic,
+            qdir / "map_routes.png", routes, layers.get(L.SHELTERS), edges, fire, crs=crs, synthetic=synthetic,
             extent=extent, source=src, dpi=dpi)))
     jobs.append(("quicklook_overview", lambda: overview(qdir / "map_overview.png", layers, fire, crs=crs,
                                                         synthetic=synthetic, extent=extent, name=name, source=src,

@@ -16,6 +16,7 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from geofire import layers as L
 from geofire.grid import atomic_output
 
 if TYPE_CHECKING:
@@ -25,15 +26,15 @@ __all__ = ["ExportOptions", "export_run", "find_rasters"]
 
 log = logging.getLogger(__name__)
 
-FIRE_GEOJSON_LAYERS = ("active_fire", "burned_area", "smoke", "fire_source", "plume", "fire_isochrones")
-GROUPS = {"Escape routes": ("shelters", "evacuees", "trigger_points", "routes"),
+FIRE_GEOJSON_LAYERS = ("active_fire", "burned_area", "smoke", "fire_source", "plume", L.FIRE_ISOCHRONES)
+GROUPS = {"Escape routes": (L.SHELTERS, L.EVACUEES, L.TRIGGER_POINTS, L.ROUTES),
           "Fire": ("fire_source", "plume", "active_fire", "burned_area", "smoke"),
-          "Roads": ("road_nodes", "road_edges"),
-          "Fire spread": ("fire_isochrones",)}
+          "Roads": (L.ROAD_NODES, L.ROAD_EDGES),
+          "Fire spread": (L.FIRE_ISOCHRONES,)}
 TITLES = {"active_fire": "Active fire", "burned_area": "Burned area", "smoke": "Smoke", "fire_source": "Fire source",
-          "plume": "Smoke plume", "fire_isochrones": "Fire isochrones", "road_edges": "Roads (condition)",
-          "road_nodes": "Road nodes", "routes": "Escape routes", "shelters": "Shelters",
-          "trigger_points": "Trigger points", "evacuees": "People to evacuate"}
+          "plume": "Smoke plume", L.FIRE_ISOCHRONES: "Fire isochrones", L.ROAD_EDGES: "Roads (condition)",
+          L.ROAD_NODES: "Road nodes", L.ROUTES: "Escape routes", L.SHELTERS: "Shelters",
+          L.TRIGGER_POINTS: "Trigger points", L.EVACUEES: "People to evacuate"}
 
 
 @dataclass(frozen=True)
@@ -366,8 +367,8 @@ def _time_range(reference_time: datetime, layers: Mapping[str, Any],
     last isochrone, at least three hours after the reference time."""
     t0 = reference_time
     t1 = reference_time + timedelta(hours=3)
-    if "fire_isochrones" in layers and "valid_at" in layers["fire_isochrones"]:
-        t1 = max(t1, layers["fire_isochrones"]["valid_at"].max().to_pydatetime())
+    if L.FIRE_ISOCHRONES in layers and "valid_at" in layers[L.FIRE_ISOCHRONES]:
+        t1 = max(t1, layers[L.FIRE_ISOCHRONES]["valid_at"].max().to_pydatetime())
     if observed_at:
         t0 = min(t0, observed_at)
     return t0, t1
@@ -436,7 +437,7 @@ def _geom_kind(gdf: Any, name: str) -> tuple[str, str]:
         return "Line", "MultiLineString" if "MultiLineString" in types else "LineString"
     if types & {"Point", "MultiPoint"}:
         return "Point", "MultiPoint" if "MultiPoint" in types else "Point"
-    return ("Line", "LineString") if name in ("routes", "road_edges", "plume") else ("Point", "Point")
+    return ("Line", "LineString") if name in (L.ROUTES, L.ROAD_EDGES, "plume") else ("Point", "Point")
 
 
 def _extent(layers: Mapping[str, Any], raster_bounds: list[tuple[float, float, float, float]]

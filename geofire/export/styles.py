@@ -25,6 +25,8 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from geofire import layers as L
+
 __all__ = [
     "PALETTE",
     "Style",
@@ -833,13 +835,13 @@ _LAYER_STYLES: dict[str, _LayerSpec] = {
     "smoke": _LayerSpec("fill", _smoke_look),
     "fire_source": _LayerSpec("marker", _fire_source_look),
     "plume": _LayerSpec("line", _plume_look),
-    "fire_isochrones": _LayerSpec("fill", _isochrones_look),
-    "road_edges": _LayerSpec("line", _road_edges_look),
-    "road_nodes": _LayerSpec("marker", _road_nodes_look),
-    "routes": _LayerSpec("line", _routes_look),
-    "shelters": _LayerSpec("marker", _shelters_look),
-    "trigger_points": _LayerSpec("marker", _trigger_points_look),
-    "evacuees": _LayerSpec("marker", _evacuees_look),
+    L.FIRE_ISOCHRONES: _LayerSpec("fill", _isochrones_look),
+    L.ROAD_EDGES: _LayerSpec("line", _road_edges_look),
+    L.ROAD_NODES: _LayerSpec("marker", _road_nodes_look),
+    L.ROUTES: _LayerSpec("line", _routes_look),
+    L.SHELTERS: _LayerSpec("marker", _shelters_look),
+    L.TRIGGER_POINTS: _LayerSpec("marker", _trigger_points_look),
+    L.EVACUEES: _LayerSpec("marker", _evacuees_look),
 }
 
 

@@ -40,14 +40,15 @@ from typing import Any
 import networkx as nx
 import numpy as np
 
+from geofire import layers as L
 from geofire.errors import InputDataError
 
 __all__ = ["write_graph", "read_graph", "NODE_LAYER", "EDGE_LAYER"]
 
 log = logging.getLogger(__name__)
 
-NODE_LAYER = "road_nodes"
-EDGE_LAYER = "road_edges"
+NODE_LAYER = L.ROAD_NODES
+EDGE_LAYER = L.ROAD_EDGES
 _SCHEMA_KEY = "GEOFIRE_SCHEMA"
 _GRAPH_KEY = "GEOFIRE_GRAPH"
 _FORMAT_KEY = "GEOFIRE_FORMAT"

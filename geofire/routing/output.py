@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from geofire import layers as L
 from geofire.grid import GeoGrid, atomic_output
 from geofire.routing.evacuation import EvacuationResult, Place, RoutePlanner
 
@@ -139,7 +140,7 @@ def routing_layers(planner: RoutePlanner, results: Sequence[EvacuationResult], s
         })
     evac = gpd.GeoDataFrame(ev_rows, geometry=[shapely.Point(r.start.x, r.start.y) for r in results], crs=crs)
 
-    layers = {"routes": routes, "shelters": shelters_df, "evacuees": evac}
+    layers = {"routes": routes, L.SHELTERS: shelters_df, L.EVACUEES: evac}
     if trigger is not None:
         lat, _, shelter_idx = trigger
         n = planner.csr.n_nodes
@@ -161,7 +162,7 @@ def routing_layers(planner: RoutePlanner, results: Sequence[EvacuationResult], s
             words = {"cut off by fire": "cut off by fire: no safe departure at any time",
                      "not connected to a shelter": "no road leads from here to a shelter"}
             tp["advice"] = [words.get(st, planner.clock.leave_by(v)) for st, v in zip(status, lat, strict=True)]
-        layers["trigger_points"] = tp
+        layers[L.TRIGGER_POINTS] = tp
     return layers
 
 

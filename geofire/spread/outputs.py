@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from geofire import layers as L
 from geofire.grid import GeoGrid, atomic_output
 
 __all__ = ["isochrones", "write_isochrones", "quicklook_frames"]
@@ -48,7 +49,7 @@ def isochrones(arrival_min: np.ndarray, grid: GeoGrid, times_min: Sequence[float
                             crs=grid.crs.to_wkt())
 
 
-def write_isochrones(path: str | os.PathLike[str], gdf, *, layer: str = "fire_isochrones") -> Path:
+def write_isochrones(path: str | os.PathLike[str], gdf, *, layer: str = L.FIRE_ISOCHRONES) -> Path:
     """Write the isochrones as a GeoPackage layer atomically."""
     dst = Path(path)
     with atomic_output(dst) as tmp:

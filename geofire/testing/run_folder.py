@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from geofire import layers as L
+
 __all__ = ["FIXTURE_CRS", "REFERENCE_TIME", "FixtureRun", "make_fixture_run"]
 
 #: CRS of every layer of the fixture run (UTM zone 48N, metres).
@@ -217,8 +219,8 @@ def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 
     for stem, (arr, nodata) in rasters.items():
         fx.inputs[stem] = write_raster(run / "rasters" / f"{stem}.tif", arr, grid, nodata=nodata)
     fx.inputs["road_graph"] = write_graph(G, run / "work/road_graph.gpkg")
-    fx.counts["road_nodes"] = G.number_of_nodes()
-    fx.counts["road_edges"] = G.number_of_edges()
+    fx.counts[L.ROAD_NODES] = G.number_of_nodes()
+    fx.counts[L.ROAD_EDGES] = G.number_of_edges()
 
     # ---- fire vectors ---------------------------------------------------------------------
     def gdf(rows: list[dict[str, Any]], geoms: list[Any]) -> gpd.GeoDataFrame:
@@ -252,7 +254,7 @@ def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 
         iso_rows.append({"minutes": m, "valid_at": pd.Timestamp(ref + timedelta(minutes=m))})
         iso_geoms.append(poly)
     fx.inputs["fire_spread_vectors"] = _write_gpkg(run / "work/fire_spread.gpkg",
-                                                   {"fire_isochrones": gdf(iso_rows, iso_geoms)})
+                                                   {L.FIRE_ISOCHRONES: gdf(iso_rows, iso_geoms)})
     fx.isochrone_minutes = minutes
 
     # ---- routing --------------------------------------------------------------------------
@@ -266,11 +268,11 @@ def make_fixture_run(run_dir: str | Path, *, name: str = "fixture", size: int = 
     shelter_gdf = gdf([{"shelter_id": k, "name": v, "capacity": 200} for k, v in shelters.items()],
                       [Point(pos[k]) for k in shelters])
     fx.inputs["routing_vectors"] = _write_gpkg(run / "work/routing.gpkg", {
-        "routes": routes, "shelters": shelter_gdf, "trigger_points": gdf(trig_rows, trig_geoms)})
+        L.ROUTES: routes, L.SHELTERS: shelter_gdf, L.TRIGGER_POINTS: gdf(trig_rows, trig_geoms)})
     fx.inputs["routes_geojson"] = write_geojson(routes, run / "routes.geojson")
 
-    for lname, g in {**layers, "fire_isochrones": gdf(iso_rows, iso_geoms), "routes": routes,
-                     "shelters": shelter_gdf, "trigger_points": gdf(trig_rows, trig_geoms)}.items():
+    for lname, g in {**layers, L.FIRE_ISOCHRONES: gdf(iso_rows, iso_geoms), L.ROUTES: routes,
+                     L.SHELTERS: shelter_gdf, L.TRIGGER_POINTS: gdf(trig_rows, trig_geoms)}.items():
         fx.counts[lname] = len(g)
     (run / "manifest.json").write_text(json.dumps({
         "workflow": name, "versions": {"geofire": "fixture"},
