@@ -37,6 +37,7 @@ roads:
     join_m: 45
   vectors:
     path: ../data/demo/roads.geojson   # vector roads win where both exist
+  dem: ../data/demo/dem.tif            # walking speeds from slope (Tobler)
 
 # 3. Fire spread from the detected fire (docs/fire-spread.md)
 fire_spread:
