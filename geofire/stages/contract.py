@@ -150,8 +150,10 @@ class StepContext(Generic[C]):
             ``trapped`` (people without a safe route: ``geofire run --fail-on-trapped`` exits 3),
             or any other short word (``partial``, ``snap``, ``no_fire``, ...).
         """
-        log.info("%s", message)  # the CLI says every notice once, after the run
-        self.notices.append(Notice(kind, message))
+        notice = Notice(kind, message)
+        if notice not in self.notices:  # the same fact found twice (e.g. once per travel mode) is said once
+            log.info("%s", message)  # the CLI says every notice once, after the run
+            self.notices.append(notice)
 
     def grid(self) -> GeoGrid:
         """The processing grid: the AOI bounds plus ``margin_m`` at ``resolution_m``."""
