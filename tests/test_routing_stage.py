@@ -230,7 +230,7 @@ def test_a_shelter_in_the_fire_is_never_a_destination(tmp_path):
     run_routing(ctx)
     kinds = [(n.kind, n.message) for n in ctx.notices]
     assert any(k == "shelter" and "Nymboida (nymboida" in m and "not used as a destination" in m for k, m in kinds)
-    assert any(k == "trapped" and m.startswith("Camp at the fire (camp") and "inside the forecast fire" in m
+    assert any(k == "trapped" and m.startswith("Camp at the fire (camp") and "is already in the fire" in m
                for k, m in kinds)
     summary = json.loads((tmp_path / "run" / "work" / "routing_summary.json").read_text())
     used = {r["shelter_id"] for e in summary["evacuees"] for r in e["routes"]}

@@ -164,12 +164,14 @@ def _shelters_outside_fire(ctx: StepContext[Config], shelters: list[Place], arri
 
 def _starts_in_fire(ctx: StepContext[Config], starts: list[Place], departs: list[float], arrival: np.ndarray,
                     grid: Any, clock: Clock) -> None:
-    """Say which groups stand where the fire already is when they leave."""
+    """Say which groups stand where the fire already is when they leave (within the safety margin)."""
+    margin = ctx.config.safety_margin_s
     burn = point_arrival_s(arrival, grid, np.array([s.x for s in starts]), np.array([s.y for s in starts]))
     for st, t, dep in zip(starts, burn, departs, strict=True):
-        if np.isfinite(t) and t <= dep:
-            ctx.warn(f"{st.name or st.id} ({st.id}, at {clock.where(st.x, st.y)}) is inside the forecast fire when "
-                     f"leaving at {clock.when(dep)} (the fire is there from {clock.when(float(t))})", kind="trapped")
+        if np.isfinite(t) and t <= dep + margin:
+            ctx.warn(f"{st.name or st.id} ({st.id}, at {clock.where(st.x, st.y)}) is already in the fire: the "
+                     f"forecast fire is there from {clock.when(float(t))}, and they leave at {clock.when(dep)} "
+                     f"(safety margin {margin / 60:.0f} min)", kind="trapped")
 
 
 def _arrival(ctx: StepContext[Config], crs: Any) -> tuple[np.ndarray | None, Any]:
