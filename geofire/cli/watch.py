@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 import shlex
 import shutil
 import sys
+import unicodedata
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -136,15 +138,115 @@ def _watch_argv(workflows: list[Path], state: Path | None, outputs: Path | None,
         argv += ["--state", str(state)]
     if outputs is not None:
         argv += ["--outputs", str(outputs)]
-    return argv + extra + [str(w) for w in workflows]
+    argv += extra + [str(w) for w in workflows]
+    for arg in argv:
+        _check_writable(arg)
+    return argv
+
+
+#: Characters no cron line or systemd unit can carry: control characters (newline, NUL, tab...),
+#: line/paragraph separators, and lone surrogates (bytes of a non-UTF-8 file name).
+_UNWRITABLE = frozenset({"Cc", "Cs", "Zl", "Zp"})
+
+
+def _check_writable(arg: str) -> str:
+    """``arg`` unchanged, or ConfigError naming it if a cron line / systemd unit cannot carry it.
+
+    Parameters
+    ----------
+    arg : str
+        One command-line argument or path of the unit.
+
+    Returns
+    -------
+    str
+        ``arg``.
+    """
+    bad = next((c for c in arg if unicodedata.category(c) in _UNWRITABLE), None)
+    if bad is not None:
+        raise ConfigError(f"{arg!r}: contains {unicodedata.name(bad, repr(bad))} ({bad!r}), which a cron line or "
+                          "a systemd unit cannot carry; rename or move it")
+    return arg
+
+
+def _cron_quote(arg: str) -> str:
+    """``arg`` quoted for the shell that runs a crontab command.
+
+    crontab(5): an unescaped ``%`` ends the command (the rest becomes its standard input) and
+    ``\\%`` stands for ``%``. Each ``%`` is therefore written ``\\%`` *outside* the shell quotes
+    (cron drops the backslash, the shell sees a plain ``%``), so no backslash of the argument
+    itself ever sits right before it.
+
+    Parameters
+    ----------
+    arg : str
+        One argument or path.
+
+    Returns
+    -------
+    str
+        The crontab text that cron and ``/bin/sh`` turn back into exactly ``arg``.
+    """
+    if not arg:
+        return "''"
+    return "\\%".join(shlex.quote(piece) if piece else "" for piece in _check_writable(arg).split("%"))
+
+
+_SYSTEMD_BARE = re.compile(r"[\w@+=:,./-]+", re.ASCII)
+
+
+def _systemd_quote(arg: str) -> str:
+    """``arg`` as one word of a systemd ``ExecStart=`` line.
+
+    systemd.service(5) "Command lines": words are unquoted per systemd.syntax(7) (double quotes,
+    C escapes), then ``%`` specifiers are expanded (``%%`` is ``%``) and ``$VAR`` / ``${VAR}``
+    substituted (``$$`` is ``$``). Plain words stay bare; others are double-quoted with ``\\``
+    and ``"`` backslash-escaped.
+
+    Parameters
+    ----------
+    arg : str
+        One word of the command, the program's own path included.
+
+    Returns
+    -------
+    str
+        The word systemd turns back into exactly ``arg``.
+    """
+    if _SYSTEMD_BARE.fullmatch(_check_writable(arg)):
+        return arg
+    s = arg.replace("\\", "\\\\").replace('"', '\\"').replace("%", "%%").replace("$", "$$")
+    return f'"{s}"'
+
+
+def _systemd_path(path: Path) -> str:
+    """``path`` as the value of a systemd path setting (``WorkingDirectory=``): specifiers
+    expanded (``%`` written ``%%``), no quoting; a trailing backslash would continue the line
+    and trailing blanks are stripped, so such paths are refused.
+
+    Parameters
+    ----------
+    path : Path
+        An absolute path.
+
+    Returns
+    -------
+    str
+        The setting's value.
+    """
+    text = _check_writable(str(path))
+    if text != text.rstrip() or text.endswith("\\"):
+        raise ConfigError(f"{text!r}: a systemd unit cannot carry a path ending in a blank or a backslash; "
+                          "rename or move it")
+    return text.replace("%", "%%")
 
 
 def cron_line(workflows: list[Path], *, every_min: int, workdir: Path, state: Path | None = None,
               outputs: Path | None = None, logfile: Path | None = None, extra: list[str] | None = None) -> str:
-    cmd = " ".join(shlex.quote(a) for a in _watch_argv(workflows, state, outputs, extra or []))
+    cmd = " ".join(_cron_quote(a) for a in _watch_argv(workflows, state, outputs, extra or []))
     log_to = logfile or (workdir / "outputs" / "watch.log")
-    return (f"{_cron_spec(every_min)} cd {shlex.quote(str(workdir))} && mkdir -p {shlex.quote(str(log_to.parent))} "
-            f"&& {cmd} >> {shlex.quote(str(log_to))} 2>&1")
+    return (f"{_cron_spec(every_min)} cd {_cron_quote(str(workdir))} && mkdir -p {_cron_quote(str(log_to.parent))} "
+            f"&& {cmd} >> {_cron_quote(str(log_to))} 2>&1")
 
 
 def systemd_units(workflows: list[Path], *, every_min: int, workdir: Path, name: str = "geofire-watch",
@@ -152,7 +254,8 @@ def systemd_units(workflows: list[Path], *, every_min: int, workdir: Path, name:
                   extra: list[str] | None = None) -> tuple[str, str]:
     """(service, timer) unit texts. ``Persistent=true``: a run missed while the machine was off
     happens at the next boot (systemd.timer(5))."""
-    exec_start = " ".join(shlex.quote(a) for a in _watch_argv(workflows, state, outputs, extra or []))
+    exec_start = " ".join(_systemd_quote(a) for a in _watch_argv(workflows, state, outputs, extra or []))
+    working_dir = _systemd_path(workdir)
     service = f"""[Unit]
 Description=geofire: process new satellite passes ({len(workflows)} workflow(s))
 Wants=network-online.target
@@ -160,7 +263,7 @@ After=network-online.target
 
 [Service]
 Type=oneshot
-WorkingDirectory={workdir}
+WorkingDirectory={working_dir}
 ExecStart={exec_start}
 # exit 1 = a run failed (logged, retried with backoff), 2 = a workflow file is wrong
 Nice=10
