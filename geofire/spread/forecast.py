@@ -32,7 +32,7 @@ import shapely
 from geofire import products as P
 from geofire.aoi import to_crs
 from geofire.errors import InputDataError, MissingBandsError
-from geofire.grid import GeoGrid, read_to_grid, write_raster
+from geofire.grid import GeoGrid, open_raster, read_to_grid, write_raster
 from geofire.jsonio import read_json_input, write_json
 from geofire.roads.condition import ndvi_from_s2_stack
 from geofire.spread import fuels
@@ -67,6 +67,10 @@ from geofire.vectors import list_layers, read_vectors
 __all__ = ["forecast", "forecast_grid"]
 
 log = logging.getLogger(__name__)
+
+#: An input (DEM, fuel) with values on less than this fraction of the grid is reported: a
+#: warning, and its coverage in the forecast summary.
+MIN_COVERAGE = 0.9
 
 
 @dataclass
@@ -268,10 +272,11 @@ def _polygon_ignition(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> _Sourc
     return start_from_geometries(grid, df.geometry, ts), f"{len(df)} polygon(s) from {Path(ig.polygons).name}"
 
 
-def _fuel(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> tuple[np.ndarray, str]:
+def _fuel(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> tuple[np.ndarray, str, float | None]:
     fc = cfg.fuel
     if fc.raster is not None:
         codes = read_to_grid(fc.raster, grid, bands=[1], resampling="nearest", dtype="int32")[0]
+        coverage = _coverage(codes != 0, fc.raster, grid, "fire_spread.fuel.raster")
         for c in np.unique(codes):
             if c != 0:  # 0 = nodata / outside: not burnable
                 fuels.get_fuel_model(int(c))  # raises ConfigError naming an unknown code
@@ -280,29 +285,94 @@ def _fuel(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> tuple[np.ndarray, 
     elif fc.landcover is not None:
         classes = read_to_grid(fc.landcover, grid, bands=[1], resampling="nearest", dtype="int32")[0]
         mapping: dict[int, int | str] = dict(fc.landcover_map or fuels.WORLDCOVER_TO_FUEL)
+        # 0 = nodata / outside the file (and WorldCover's "no data"), unless the mapping has a class 0
+        valid = (classes != 0) if 0 not in mapping else np.isfinite(
+            read_to_grid(fc.landcover, grid, bands=[1], resampling="nearest")[0])
+        coverage = _coverage(valid, fc.landcover, grid, "fire_spread.fuel.landcover")
         codes = fuels.fuel_codes_from_classes(classes, mapping,
                                               default=fc.model, what=str(fc.landcover))
         src = f"land cover {Path(fc.landcover).name}"
     elif fc.from_ndvi:
         ndvi = None
         if P.NDVI in ctx.inputs:
-            ndvi = read_to_grid(ctx.inputs[P.NDVI], grid, bands=[1])[0]
+            ndvi_path = ctx.inputs[P.NDVI]
+            ndvi = read_to_grid(ndvi_path, grid, bands=[1])[0]
         elif P.S2_STACK in ctx.inputs:
-            ndvi = _ndvi_from_stack(ctx.inputs[P.S2_STACK], grid)
+            ndvi_path = ctx.inputs[P.S2_STACK]
+            ndvi = _ndvi_from_stack(ndvi_path, grid)
         if ndvi is None:
             raise InputDataError("fire_spread.fuel.from_ndvi: no NDVI available (needs the satellite step's ndvi "
                                  "raster or s2_stack with B04 and B08)")
+        coverage = _coverage(np.isfinite(ndvi), ndvi_path, grid, "fire_spread.fuel.from_ndvi: NDVI of")
         classes = tuple((float(b), f) for b, f in (fc.ndvi_classes or fuels.DEFAULT_NDVI_FUEL_CLASSES))
         codes = fuels.fuel_codes_from_ndvi(ndvi, classes)
         src = "NDVI classes"
     else:
         codes = np.full(grid.shape, fuels.get_fuel_model(fc.model).code, dtype="int16")
         src = f"uniform {fc.model}"
+        coverage = None
     if not fc.roads_burn and P.ROAD_MASK in ctx.inputs:
         roads = _read_mask(ctx.inputs[P.ROAD_MASK], grid)
         codes = np.where(roads, 91, codes).astype("int16")
         src += " (roads do not burn)"
-    return codes, src
+    return codes, src, coverage
+
+
+def _lonlat_bounds(bounds: tuple[float, float, float, float], crs: Any) -> str:
+    from rasterio.warp import transform_bounds
+
+    w, s, e, n = transform_bounds(crs, "EPSG:4326", *bounds)
+    return f"lon {w:.4f}..{e:.4f}, lat {s:.4f}..{n:.4f}"
+
+
+def _coverage(valid: np.ndarray, path: str | Path, grid: GeoGrid, what: str, *,
+              elsewhere: str = "not burnable") -> float:
+    """Fraction of the grid where an input raster has values; an error when it has none.
+
+    Parameters
+    ----------
+    valid
+        Boolean array on ``grid``: True where the input has a value.
+    path
+        The input file (named in the messages).
+    grid
+        The forecast grid.
+    what
+        The workflow field the file comes from, e.g. ``"fire_spread.dem"``.
+    elsewhere
+        What the cells without a value become, for the warning.
+
+    Returns
+    -------
+    float
+        The covered fraction of the grid's cells, in (0, 1]; below :data:`MIN_COVERAGE` a
+        warning is logged.
+
+    Raises
+    ------
+    geofire.errors.InputDataError
+        If the input has no value on the grid (it does not overlap it, or is all nodata there).
+    """
+    from rasterio.warp import transform_bounds
+
+    frac = float(np.count_nonzero(valid)) / valid.size
+    if frac > 0 and frac >= MIN_COVERAGE:
+        return frac
+    with open_raster(path) as ds:
+        file_bounds, file_crs = tuple(ds.bounds), ds.crs
+    where = (f"the file covers {_lonlat_bounds(file_bounds, file_crs)}, the grid "
+             f"{_lonlat_bounds(grid.bounds, grid.crs)}") if file_crs is not None else (
+             f"the file has no CRS; the grid covers {_lonlat_bounds(grid.bounds, grid.crs)}")
+    if frac == 0:
+        gx0, gy0, gx1, gy1 = grid.bounds
+        fx0, fy0, fx1, fy1 = (transform_bounds(file_crs, grid.crs, *file_bounds)
+                              if file_crs is not None else file_bounds)
+        overlaps = fx0 < gx1 and gx0 < fx1 and fy0 < gy1 and gy0 < fy1
+        why = "has only nodata on the forecast grid" if overlaps else "does not overlap the forecast grid"
+        raise InputDataError(f"{what} {path} {why} ({where}); give a raster that covers the AOI")
+    log.warning("%s %s has values on only %.0f %% of the forecast grid (%s); the rest is treated as %s",
+                what, path, 100 * frac, where, elsewhere)
+    return frac
 
 
 def _ndvi_from_stack(path: Path, grid: GeoGrid) -> np.ndarray | None:
@@ -371,12 +441,14 @@ def _forecast(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> dict[str, Path
     firms, _ = _firms(cfg, grid, ref)
     ctx.progress("fire_spread: ignition, fuel, wind")
     t0, ign_used = _ignition(ctx, cfg, grid, _ignition_hotspots(cfg, firms))
-    fuel, fuel_src = _fuel(ctx, cfg, grid)
+    fuel, fuel_src, fuel_coverage = _fuel(ctx, cfg, grid)
     wind, wind_note = _wind(ctx, cfg)
     summary: dict[str, Any] = {"model": cfg.model, "reference_time": ref.strftime("%Y-%m-%dT%H:%M:%SZ"),
                                "horizon_h": cfg.horizon_h, "ignition": ign_used, "fuel": fuel_src, "wind": wind_note,
                                "grid": {"shape": list(grid.shape), "cell_size_m": grid.cell_size,
                                         "crs": grid.crs.to_string()}}
+    if fuel_coverage is not None:
+        summary["fuel_coverage"] = round(fuel_coverage, 4)
     tags = {"UNITS": "minutes since reference_time", "REFERENCE_TIME": summary["reference_time"],
             "MODEL": cfg.model, "SYNTHETIC": str(bool(ctx.synthetic))}
     outputs: dict[str, Path] = {}
@@ -417,8 +489,10 @@ def _run_rothermel(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid, fuel: np.nda
     tan_s = up = None
     if cfg.dem is not None:
         dem = read_to_grid(cfg.dem, grid, bands=[1])[0]
+        coverage = _coverage(np.isfinite(dem), cfg.dem, grid, "fire_spread.dem", elsewhere="flat ground")
         tan_s, up = slope_from_dem(dem, grid.cell_size)
         summary["dem"] = Path(cfg.dem).name
+        summary["dem_coverage"] = round(coverage, 4)
     inp = SpreadInputs(fuel, grid.cell_size, _moisture(cfg), tan_s, up, adjustment=cfg.adjustment)
     if cfg.calibration is not None:
         ctx.progress("fire_spread: calibrating the adjustment factor")
