@@ -96,6 +96,8 @@ def test_margin_counts_on_every_side(tmp_path):
     # margin 1e7 m at 10 m: (100 km + 2e4 km) x (50 km + 2e4 km) / 100 m^2
     (msg,) = check_resources(_wf(tmp_path, resolution_m=10.0, margin_m=1e7), out_root=tmp_path)
     assert "2010000 x 2005000 = 4.03 T pixels" in msg
+    (msg,) = check_resources(_wf(tmp_path, resolution_m=0.001), out_root=tmp_path)
+    assert "100000000 x 50000000 = 5e+15 pixels at 0.001 m" in msg
 
 
 def test_raised_limit_lets_it_pass(tmp_path, monkeypatch):

@@ -98,7 +98,9 @@ def grid_shape(bounds: Sequence[float], resolution: float, margin: float = 0.0) 
 
 
 def _si(n: float, unit: str = "") -> str:
-    """``11.8 G``, ``400 M``, ``950 k`` (three significant digits at most)."""
+    """``11.8 G``, ``400 M``, ``950 k`` (three significant digits at most; ``5.87e+19`` beyond tera)."""
+    if n >= 1e15:
+        return f"{n:.3g} {unit}".rstrip()
     for factor, prefix in ((1e12, "T"), (1e9, "G"), (1e6, "M"), (1e3, "k")):
         if n >= factor:
             return f"{n / factor:.3g} {prefix}{unit}"
