@@ -97,7 +97,8 @@ def cmd_watch(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"watch: {len(report.new)} new scene(s), {len(report.succeeded)} run(s) succeeded, "
               f"{len(report.failed) + len(report.gave_up)} failed, {len(report.waiting)} waiting, "
-              f"{len(report.workflow_errors)} workflow error(s)")
+              f"{len(report.workflow_errors)} workflow error(s)"
+              + (f", {len(report.unreadable)} unreadable file(s)" if report.unreadable else ""))
     if report.workflow_errors:
         return 2
     return 1 if report.failed or report.gave_up else 0

@@ -11,6 +11,11 @@ Partial arrivals are reported as :class:`~geofire.scenes.records.PendingScene` (
   ``MTD_MSI*.xml`` lists band files that are not there;
 * zips whose central directory cannot be read (truncated: the directory is at the end) and,
   in :func:`verify_scene`, zips whose members fail their CRC-32 check.
+
+A settled entry that cannot be opened as a scene at all -- a ``.zip`` that is not a zip (no
+zip signature at its start), a zip without Sentinel-2 metadata, metadata that does not parse --
+is reported as :class:`UnreadableScene` (a PendingScene carrying the file stamp): waiting
+cannot fix it, only new bytes can.
 """
 
 from __future__ import annotations
@@ -20,18 +25,36 @@ import re
 import time
 import zipfile
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 from geofire.errors import InputDataError
 from geofire.scenes.records import PendingScene, Scene, is_partial_name, stat_stamp
 
-__all__ = ["scan_inbox", "verify_scene", "read_safe_scene", "read_zip_scene", "read_cog_folder"]
+__all__ = ["UnreadableScene", "scan_inbox", "verify_scene", "read_safe_scene", "read_zip_scene", "read_cog_folder"]
 
 log = logging.getLogger(__name__)
 
 _MTD_RE = re.compile(r"(^|/)MTD_MSIL(1C|2A)\.xml$")
 _TL_RE = re.compile(r"(^|/)GRANULE/[^/]+/MTD_TL\.xml$")
 _SIZE_RE = re.compile(r'<byteStream[^>]*size="(\d+)"[^>]*>\s*<fileLocation[^>]*href="([^"]+)"', re.S)
+#: How a zip file starts: a local file header, or the end record of an empty archive.
+_ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")
+
+
+@dataclass(frozen=True)
+class UnreadableScene(PendingScene):
+    """A settled inbox entry that cannot be opened as a scene (``reason`` says why).
+
+    ``stamp`` (:func:`~geofire.scenes.records.stat_stamp` of its files) changes when its bytes
+    change: the watcher reports it once per stamp instead of waiting on it.
+    """
+
+    stamp: str = ""
+
+
+def _unreadable(path: Path, reason: str, source: str) -> UnreadableScene:
+    return UnreadableScene(path, reason, source, stat_stamp(list(_files(path))))
 
 
 def scan_inbox(folder: Path, *, settle_s: float = 30.0, now: float | None = None,
@@ -48,7 +71,7 @@ def scan_inbox(folder: Path, *, settle_s: float = 30.0, now: float | None = None
         try:
             item = _classify(entry, settle_s, now, label)
         except InputDataError as exc:  # unreadable metadata of a settled product: say why, go on
-            pending.append(PendingScene(entry, f"unreadable: {exc}", label))
+            pending.append(_unreadable(entry, f"unreadable: {exc}", label))
             continue
         if isinstance(item, Scene):
             scenes.append(item)
@@ -197,12 +220,15 @@ def read_zip_scene(path: Path, *, source: str = "") -> Scene | PendingScene:
             names = zf.namelist()
             mtd = next((n for n in names if _MTD_RE.search(n)), None)
             if mtd is None:
-                return PendingScene(path, "zip has no MTD_MSIL1C.xml / MTD_MSIL2A.xml (not a Sentinel-2 product?)",
-                                    source)
+                return _unreadable(path, "zip has no MTD_MSIL1C.xml / MTD_MSIL2A.xml (not a Sentinel-2 product?)",
+                                   source)
             text = zf.read(mtd)
             tl = next((n for n in names if _TL_RE.search(n)), None)
             tl_bytes = zf.read(tl) if tl else None
     except (zipfile.BadZipFile, EOFError, OSError) as exc:
+        head = _head(path)
+        if head is not None and not head.startswith(_ZIP_MAGIC):  # a settled file that is no zip at all
+            return _unreadable(path, f"not a zip file (starts with {head[:4]!r}): {exc}", source)
         return PendingScene(path, f"not a complete zip yet ({exc})", source)
     except zipfile.LargeZipFile as exc:  # pragma: no cover - zip64 is read fine by zipfile
         return PendingScene(path, f"cannot read zip ({exc})", source)
@@ -213,6 +239,15 @@ def read_zip_scene(path: Path, *, source: str = "") -> Scene | PendingScene:
     pid = info.product_id or path.name.removesuffix(".zip").removesuffix(".SAFE")
     return Scene(pid, info.baseline or "unknown", "zip", path, source, info.sensing_time, fp,
                  info.cloud_cover, stat_stamp([path]))
+
+
+def _head(path: Path) -> bytes | None:
+    """The first 4 bytes of ``path`` (None if it cannot be read now)."""
+    try:
+        with open(path, "rb") as f:
+            return f.read(4)
+    except OSError:
+        return None
 
 
 def verify_scene(scene: Scene) -> str | None:

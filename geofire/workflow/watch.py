@@ -20,6 +20,11 @@ between leaves a ``running`` row; the next round (which holds the state lock, so
 watcher can be running) marks that run ``interrupted`` and queues the scene again. Running a
 round twice processes nothing new.
 
+A settled source entry that cannot be opened as a scene (a ``.zip`` of random bytes, a zip
+without Sentinel-2 metadata) is reported once -- an ``unreadable`` event -- and recorded with
+its file stamp in the ``unreadable`` table; it is neither waited on nor reported again until
+its bytes change.
+
 Every event is one log line, ``event=NAME key=value ...`` (logfmt), on the logger
 ``geofire.workflow.watch``.
 """
@@ -41,6 +46,7 @@ from typing import Any
 
 from geofire.errors import ConfigError, GeofireError, RunLockedError
 from geofire.scenes import Scene, WatchConfig, discover, filter_scenes, verify_scene
+from geofire.scenes.local import UnreadableScene
 from geofire.workflow.locks import exclusive_lock
 from geofire.workflow.schema import Workflow
 
@@ -88,6 +94,15 @@ CREATE TABLE IF NOT EXISTS runs (
     error         TEXT
 );
 CREATE INDEX IF NOT EXISTS runs_by_scene ON runs (workflow, scene_key);
+CREATE TABLE IF NOT EXISTS unreadable (
+    workflow      TEXT NOT NULL,
+    path          TEXT NOT NULL,
+    stamp         TEXT NOT NULL,            -- file stamp when reported: new bytes are tried again
+    reason        TEXT NOT NULL,
+    source        TEXT NOT NULL,
+    reported_at   TEXT NOT NULL,
+    PRIMARY KEY (workflow, path)
+);
 """
 
 
@@ -161,6 +176,13 @@ class WatchState:
             q, args = q + " WHERE workflow = ?", (workflow,)
         return [dict(r) for r in self.db.execute(q + " ORDER BY id", args)]
 
+    def unreadable(self, workflow: str | None = None) -> list[dict[str, Any]]:
+        """Entries reported as unreadable (one row per workflow and path)."""
+        q, args = "SELECT * FROM unreadable", ()  # type: tuple[str, tuple[str, ...]]
+        if workflow is not None:
+            q, args = q + " WHERE workflow = ?", (workflow,)
+        return [dict(r) for r in self.db.execute(q + " ORDER BY workflow, path", args)]
+
     def scene(self, workflow: str, key: str) -> dict[str, Any] | None:
         row = self.db.execute("SELECT * FROM scenes WHERE workflow = ? AND scene_key = ?", (workflow, key)).fetchone()
         return dict(row) if row else None
@@ -192,6 +214,7 @@ class RoundReport:
     failed: list[tuple[str, str, str]] = field(default_factory=list)  # (workflow, key, error)
     gave_up: list[tuple[str, str]] = field(default_factory=list)
     waiting: list[tuple[str, str, str]] = field(default_factory=list)  # (workflow, path, reason)
+    unreadable: list[tuple[str, str, str]] = field(default_factory=list)  # reported this round: (wf, path, reason)
     recovered: list[tuple[str, str]] = field(default_factory=list)
     workflow_errors: list[tuple[str, str]] = field(default_factory=list)  # (file, error)
     busy: list[str] = field(default_factory=list)
@@ -322,7 +345,10 @@ class Watcher:
         for src, msg in found.errors:
             _event(logging.ERROR, "source_error", workflow=wf.name, source=src, error=msg)
         for p in found.pending:
-            self._waiting(report, wf.name, os.fspath(p.path), p.reason)
+            if isinstance(p, UnreadableScene):
+                self._unreadable(state, report, wf.name, p)
+            else:
+                self._waiting(report, wf.name, os.fspath(p.path), p.reason)
         unique: dict[str, Scene] = {}
         for sc in found.scenes:
             unique.setdefault(sc.key, sc)
@@ -351,10 +377,25 @@ class Watcher:
             _event(logging.INFO, "waiting", workflow=wf, path=path, reason=reason)
         self._told_waiting[(wf, path)] = reason
 
+    def _unreadable(self, state: WatchState, report: RoundReport, wf: str, item: UnreadableScene) -> None:
+        """Report ``item`` once per file stamp (recorded in the state, so across processes too)."""
+        path = os.fspath(item.path)
+        self._told_waiting.pop((wf, path), None)
+        with state.transaction() as db:
+            row = db.execute("SELECT stamp FROM unreadable WHERE workflow = ? AND path = ?", (wf, path)).fetchone()
+            if row is not None and row["stamp"] == item.stamp:
+                return
+            db.execute("INSERT OR REPLACE INTO unreadable (workflow, path, stamp, reason, source, reported_at) "
+                       "VALUES (?,?,?,?,?,?)", (wf, path, item.stamp, item.reason, item.source, _now_iso()))
+        report.unreadable.append((wf, path, item.reason))
+        _event(logging.ERROR, "unreadable", workflow=wf, path=path, reason=item.reason,
+               note="not a usable scene; ignored until the file changes")
+
     def _record(self, state: WatchState, wf_name: str, kept: list[Scene], report: RoundReport) -> None:
         with state.transaction() as db:
             for sc in kept:
                 self._told_waiting.pop((wf_name, os.fspath(sc.path)), None)
+                db.execute("DELETE FROM unreadable WHERE workflow = ? AND path = ?", (wf_name, os.fspath(sc.path)))
                 row = db.execute("SELECT status, stamp FROM scenes WHERE workflow = ? AND scene_key = ?",
                                  (wf_name, sc.key)).fetchone()
                 t = sc.sensing_time.isoformat() if sc.sensing_time else None
