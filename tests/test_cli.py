@@ -149,3 +149,15 @@ def test_fail_on_trapped_exits_3_and_names_the_group(tmp_path, aoi_file, capsys,
     assert "Hill farm (farm): NO SAFE ROUTE" in err and "separate road network" in err
     assert main(["-q", "run", str(wf), "--out", str(out), "--fail-on-trapped"]) == EXIT_TRAPPED == 3
     assert (out / "latest/routes.geojson").exists()
+
+
+def test_validate_and_run_refuse_a_grid_too_big_before_anything_is_written(tmp_path, aoi_file, capsys):
+    wf = tmp_path / "w.yaml"
+    wf.write_text(f"name: x\naoi: {aoi_file}\nreference_time: 2022-08-24T06:00:00Z\nmargin_m: 10000000\n")
+    assert main(["validate", str(wf)]) == 2
+    err = capsys.readouterr().err
+    assert f"{wf}: resources:" in err and "GEOFIRE_MAX_GRID_PIXELS" in err
+    out = tmp_path / "out"
+    assert main(["run", str(wf), "--out", str(out)]) == 2
+    assert "GEOFIRE_MAX_GRID_PIXELS" in capsys.readouterr().err
+    assert not out.exists() or not any(out.rglob("*.tif"))

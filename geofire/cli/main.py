@@ -157,8 +157,15 @@ def cmd_validate(args: argparse.Namespace) -> int:
                 print(str(pr), file=sys.stderr)
         else:
             assert wf is not None
+            from geofire.workflow.resources import check_resources
             from geofire.workflow.wiring import enabled_steps
 
+            resources = check_resources(wf)  # memory and disk, as `run` checks them before it starts
+            if resources:
+                bad += 1
+                for message in resources:
+                    print(f"{path}: resources: {message}", file=sys.stderr)
+                continue
             print(f"{path}: OK ({wf.name}: steps {', '.join(s.name for s in enabled_steps(wf)) or 'none'})")
     return 2 if bad else 0
 

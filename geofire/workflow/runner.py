@@ -37,6 +37,7 @@ from geofire.workflow.fingerprint import FingerprintCache, hash_json
 from geofire.workflow.loader import load_workflow
 from geofire.workflow.locks import exclusive_lock
 from geofire.workflow.schema import Workflow
+from geofire.workflow.resources import check_resources
 from geofire.workflow.wiring import check_wiring
 
 __all__ = ["ALL_STEPS", "RunResult", "StepRecord", "enabled_steps", "make_context", "run_workflow", "versions"]
@@ -292,6 +293,10 @@ def run_workflow(
 
     root = Path(out_root) if out_root is not None else Path.cwd() / "outputs" / wf.name
     aoi = load_aoi(wf.aoi, crs=wf.crs, name=wf.name)
+    # memory and disk, before anything is allocated or written
+    resources = check_resources(wf, out_root=root, aoi=aoi)
+    if resources:
+        raise ConfigError("\n".join(resources))
 
     with _run_lock(root, wf.name):
         prev_dir, prev = _previous_manifest(root)
