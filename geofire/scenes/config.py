@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import AwareDatetime, Field, model_validator
 
-from geofire.config import InputPath, Section
+from geofire.config import Float, InputPath, Int, Section
 
 __all__ = ["WatchConfig", "StacApiConfig"]
 
@@ -15,7 +15,7 @@ class StacApiConfig(Section):
     url: str = Field(description="STAC API root, e.g. https://earth-search.aws.element84.com/v1")
     collections: list[str] = Field(default_factory=lambda: ["sentinel-2-l2a"],
                                    description="Collections to search")
-    max_items: int = Field(50, ge=1, le=10000, description="At most this many items per search")
+    max_items: Int = Field(50, ge=1, le=10000, description="At most this many items per search")
 
 
 class WatchConfig(Section):
@@ -33,15 +33,15 @@ class WatchConfig(Section):
     stac_api: StacApiConfig | None = Field(None, description="A STAC API search (network)")
     start: AwareDatetime | None = Field(None, description="Only scenes sensed at or after this time (UTC)")
     end: AwareDatetime | None = Field(None, description="Only scenes sensed before this time (UTC)")
-    max_cloud_cover: float | None = Field(None, ge=0, le=100,
+    max_cloud_cover: Float | None = Field(None, ge=0, le=100,
                                           description="Skip scenes with more cloud cover (percent)")
-    min_overlap: float = Field(0.0, ge=0, le=1,
+    min_overlap: Float = Field(0.0, ge=0, le=1,
                                description="Fraction of the AOI the footprint must cover (0: any intersection)")
-    settle_s: float = Field(30.0, ge=0, description="A file must be unchanged this long before it is used (s)")
-    max_attempts: int = Field(4, ge=1, description="Give up on a scene after this many failed runs")
-    retry_backoff_s: float = Field(60.0, ge=0,
+    settle_s: Float = Field(30.0, ge=0, description="A file must be unchanged this long before it is used (s)")
+    max_attempts: Int = Field(4, ge=1, description="Give up on a scene after this many failed runs")
+    retry_backoff_s: Float = Field(60.0, ge=0,
                                    description="Wait before the first retry; doubles after each failure (s)")
-    retry_backoff_max_s: float = Field(6 * 3600.0, ge=0, description="Longest wait between retries (s)")
+    retry_backoff_max_s: Float = Field(6 * 3600.0, ge=0, description="Longest wait between retries (s)")
 
     @model_validator(mode="after")
     def _check_range(self) -> WatchConfig:

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 from pydantic import Field
 
 from geofire import products as P
-from geofire.config import Section
+from geofire.config import Bool, Int, Section
 from geofire.stages.contract import RunSettings, Stage, Step
 
 if TYPE_CHECKING:
@@ -40,21 +40,21 @@ _READS = (
 class Config(Section):
     """The ``outputs`` section of a workflow: which GIS outputs the export step writes."""
 
-    gpkg: bool = Field(True, description="Write NAME.gpkg: every vector layer, each with its default QGIS style")
-    geojson: bool = Field(True, description="Write fire.geojson (RFC 7946: lon/lat, CCW rings, <= 7 decimals, bbox)")
-    qgis_project: bool = Field(
+    gpkg: Bool = Field(True, description="Write NAME.gpkg: every vector layer, each with its default QGIS style")
+    geojson: Bool = Field(True, description="Write fire.geojson (RFC 7946: lon/lat, CCW rings, <= 7 decimals, bbox)")
+    qgis_project: Bool = Field(
         True, description="Write NAME.qgz: a QGIS project with every layer, styled, relative paths")
-    quicklooks: bool = Field(True, description="Draw the paper's figures as PNG maps in quicklooks/map_*.png")
-    animation: bool = Field(True, description="Draw quicklooks/map_fire_routes.gif (fire and travellers over time)")
-    animation_frames: int = Field(12, ge=2, le=120, description="Frames of the GIF, evenly spaced in time")
-    frame_ms: int = Field(500, ge=20, le=10_000, description="Milliseconds per GIF frame")
-    dpi: int = Field(120, ge=50, le=400, description="Resolution of the PNG quicklooks, dots per inch")
-    geojson_precision: int = Field(7, ge=1, le=7, description="Decimals of lon/lat in GeoJSON (7 = about 1 cm)")
-    stac: bool = Field(True, description="Write the STAC catalog (run item + outputs/NAME/catalog.json)")
-    fix_cogs: bool = Field(
+    quicklooks: Bool = Field(True, description="Draw the paper's figures as PNG maps in quicklooks/map_*.png")
+    animation: Bool = Field(True, description="Draw quicklooks/map_fire_routes.gif (fire and travellers over time)")
+    animation_frames: Int = Field(12, ge=2, le=120, description="Frames of the GIF, evenly spaced in time")
+    frame_ms: Int = Field(500, ge=20, le=10_000, description="Milliseconds per GIF frame")
+    dpi: Int = Field(120, ge=50, le=400, description="Resolution of the PNG quicklooks, dots per inch")
+    geojson_precision: Int = Field(7, ge=1, le=7, description="Decimals of lon/lat in GeoJSON (7 = about 1 cm)")
+    stac: Bool = Field(True, description="Write the STAC catalog (run item + outputs/NAME/catalog.json)")
+    fix_cogs: Bool = Field(
         False, description="Rewrite a raster that is not a valid COG as one, in place (changes an earlier step's "
         "output, so that step reruns next time; default: report it in validation.json)")
-    strict: bool = Field(False, description="Fail the step when an output check fails (default: record it in "
+    strict: Bool = Field(False, description="Fail the step when an output check fails (default: record it in "
                          "validation.json and log a warning)")
 
 

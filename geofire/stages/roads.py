@@ -23,7 +23,7 @@ from typing import Any, Literal
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from geofire import products as P
-from geofire.config import InputPath, Section, resolve_path
+from geofire.config import Bool, Float, InputPath, Int, Section, resolve_path
 from geofire.stages.contract import Stage, Step
 
 __all__ = ["Config", "VectorRoads", "ConditionConfig", "GraphCleanup", "STAGE"]
@@ -36,41 +36,41 @@ class VectorRoads(Section):
     highway_types: list[str] | None = Field(
         None, description="Road classes to keep (OSM highway values; EMS classes are mapped to primary, "
         "secondary, unclassified, residential, track). Default: every drivable class incl. tracks")
-    default_speeds_mps: dict[str, float] = Field(
+    default_speeds_mps: dict[str, Float] = Field(
         default_factory=dict, description="Speed (m/s) per road class where no maxspeed is tagged, overriding "
         "geofire.roads.vector.DEFAULT_SPEEDS_MPS (OSRM car profile)")
     layer: str | None = Field(None, description="Layer to read (default: OSM 'lines', else the first layer)")
     highway_field: str | None = Field(
         None, description="Column with the road class in generic files (default 'highway')")
-    clip_to_aoi: bool = Field(True, description="Keep only roads inside the AOI (+ margin_m)")
+    clip_to_aoi: Bool = Field(True, description="Keep only roads inside the AOI (+ margin_m)")
 
 
 class ConditionConfig(Section):
     """NDVI road condition: vegetation on the carriageway = poor road (paper Sect. II.B)."""
 
-    buffer_m: float | None = Field(
+    buffer_m: Float | None = Field(
         None, gt=0, description="Half-width of the strip around the centreline whose NDVI is sampled "
         "(default: the edge's width_m / 2, else 2 m)")
-    poor_median: float = Field(0.25, ge=-1, le=1, description="Edge is poor when the NDVI median reaches this")
-    poor_p80: float = Field(0.40, ge=-1, le=1, description="... or when the NDVI 80th percentile reaches this")
-    drive_factor_poor: float = Field(0.5, gt=0, description="Driving speed factor on poor roads")
-    walk_speed_mps: float = Field(1.4, gt=0, description="Walking speed on good roads, m/s")
-    walk_factor_poor: float = Field(0.8, gt=0, description="Walking speed factor on poor roads")
+    poor_median: Float = Field(0.25, ge=-1, le=1, description="Edge is poor when the NDVI median reaches this")
+    poor_p80: Float = Field(0.40, ge=-1, le=1, description="... or when the NDVI 80th percentile reaches this")
+    drive_factor_poor: Float = Field(0.5, gt=0, description="Driving speed factor on poor roads")
+    walk_speed_mps: Float = Field(1.4, gt=0, description="Walking speed on good roads, m/s")
+    walk_factor_poor: Float = Field(0.8, gt=0, description="Walking speed factor on poor roads")
 
 
 class GraphCleanup(Section):
     """Mask -> graph cleanup (metres)."""
 
-    spur_m: float = Field(6.0, ge=0, description="Prune dangling skeleton branches shorter than this")
-    gap_m: float = Field(15.0, ge=0, description="Bridge gaps between collinear dead ends closer than this")
-    gap_angle_deg: float = Field(30.0, ge=0, le=90, description="Max misalignment of a bridged gap or join")
-    join_m: float = Field(15.0, ge=0, description="Join a dead end to the road it points at (T-junction gap) "
+    spur_m: Float = Field(6.0, ge=0, description="Prune dangling skeleton branches shorter than this")
+    gap_m: Float = Field(15.0, ge=0, description="Bridge gaps between collinear dead ends closer than this")
+    gap_angle_deg: Float = Field(30.0, ge=0, le=90, description="Max misalignment of a bridged gap or join")
+    join_m: Float = Field(15.0, ge=0, description="Join a dead end to the road it points at (T-junction gap) "
                           "closer than this")
-    merge_m: float = Field(3.0, ge=0, description="Merge junction nodes closer than this")
-    min_component_m: float = Field(20.0, ge=0, description="Drop road pieces shorter than this in total")
-    simplify_m: float = Field(1.0, ge=0, description="Douglas-Peucker tolerance")
-    min_blob_px: int = Field(20, ge=0, description="Ignore mask specks and holes smaller than this (pixels)")
-    merge_tolerance_m: float = Field(
+    merge_m: Float = Field(3.0, ge=0, description="Merge junction nodes closer than this")
+    min_component_m: Float = Field(20.0, ge=0, description="Drop road pieces shorter than this in total")
+    simplify_m: Float = Field(1.0, ge=0, description="Douglas-Peucker tolerance")
+    min_blob_px: Int = Field(20, ge=0, description="Ignore mask specks and holes smaller than this (pixels)")
+    merge_tolerance_m: Float = Field(
         8.0, gt=0, description="A segmented road within this distance of a vector road is the same road (vector wins)")
 
     def params(self) -> Any:
@@ -98,13 +98,13 @@ class Config(Section):
     stretch: Literal["auto", "none"] = Field(
         "auto", description="Input scaling: auto = 1-99 % percentile stretch to 0..255 (R, G, B jointly; what the "
         "bundled model was trained with), none = 8-bit data as is (e.g. for the official DeepGlobe weights)")
-    tile: int = Field(512, ge=64, le=4096, description="Inference tile size (pixels, multiple of 32)")
-    overlap: int = Field(64, ge=0, le=1024, description="Tile overlap (pixels), blended linearly")
-    tta: bool = Field(False, description="8-fold flip/rotate test-time augmentation (8x slower)")
-    threshold: float = Field(0.5, gt=0, lt=1, description="Road probability threshold for the mask")
-    batch_size: int = Field(4, ge=1, le=256, description="Tiles per forward pass")
+    tile: Int = Field(512, ge=64, le=4096, description="Inference tile size (pixels, multiple of 32)")
+    overlap: Int = Field(64, ge=0, le=1024, description="Tile overlap (pixels), blended linearly")
+    tta: Bool = Field(False, description="8-fold flip/rotate test-time augmentation (8x slower)")
+    threshold: Float = Field(0.5, gt=0, lt=1, description="Road probability threshold for the mask")
+    batch_size: Int = Field(4, ge=1, le=256, description="Tiles per forward pass")
     device: Literal["auto", "cpu", "cuda"] = Field("auto", description="Torch device (auto: CUDA when present)")
-    threads: int | None = Field(None, ge=1, description="CPU threads for torch (default: torch's choice)")
+    threads: Int | None = Field(None, ge=1, description="CPU threads for torch (default: torch's choice)")
     vectors: VectorRoads | None = Field(None, description="Road vectors (OSM, EMS transportationL, ...)")
     dem: InputPath | None = Field(
         None, description="DEM GeoTIFF (heights in metres, any CRS): walking speed per edge and direction from "
@@ -114,7 +114,7 @@ class Config(Section):
         "step's s2_stack), auto (uav if the ortho has NIR, else s2 if present), none")
     condition: ConditionConfig = Field(default_factory=ConditionConfig, description="Road condition thresholds")
     graph: GraphCleanup = Field(default_factory=GraphCleanup, description="Mask -> graph cleanup")
-    quicklook: bool = Field(True, description="Write quicklooks/road_graph.png")
+    quicklook: Bool = Field(True, description="Write quicklooks/road_graph.png")
 
     @field_validator("model")
     @classmethod

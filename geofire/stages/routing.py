@@ -17,7 +17,7 @@ from typing import Literal
 from pydantic import AwareDatetime, Field, model_validator
 
 from geofire import products as P
-from geofire.config import InputPath, Section
+from geofire.config import Bool, Float, InputPath, Int, Section
 from geofire.stages.contract import Stage, Step
 
 __all__ = ["Config", "PointSpec", "STAGE", "Mode"]
@@ -31,10 +31,10 @@ class PointSpec(Section):
 
     id: str = Field(description="Identifier (appears in routes as start_id / shelter_id)")
     name: str = Field("", description="Human-readable name")
-    lon: float | None = Field(None, ge=-180, le=180, description="Longitude, degrees (WGS 84)")
-    lat: float | None = Field(None, ge=-90, le=90, description="Latitude, degrees (WGS 84)")
-    x: float | None = Field(None, description="Easting in the processing CRS (metres)")
-    y: float | None = Field(None, description="Northing in the processing CRS (metres)")
+    lon: Float | None = Field(None, ge=-180, le=180, description="Longitude, degrees (WGS 84)")
+    lat: Float | None = Field(None, ge=-90, le=90, description="Latitude, degrees (WGS 84)")
+    x: Float | None = Field(None, description="Easting in the processing CRS (metres)")
+    y: Float | None = Field(None, description="Northing in the processing CRS (metres)")
     depart: AwareDatetime | None = Field(
         None, description="Start points only: departure time of this evacuee (default: the section's departure)")
     mode: Mode | None = Field(
@@ -55,17 +55,17 @@ class Config(Section):
     mode: Mode = Field(
         "drive", description="Travel mode of evacuees without their own: sets the roads they may use (walkers "
         "ignore one-way rules, drivers stay off foot ways and roads closed to cars) and the speed table")
-    speeds_mps: dict[str, float] = Field(
+    speeds_mps: dict[str, Float] = Field(
         default_factory=dict,
         description="Speed (m/s) per road condition label (good, poor, unknown...) for edges without their "
         "own speed, overriding the section mode's defaults (walk: good 1.34, poor 0.9, unknown 1.2; drive: "
         "good 16.7, poor 6.9, unknown 11.1; bicycle: good 4.2, poor 2.8, unknown 4.2); evacuees of another "
         "mode get that mode's defaults")
-    use_edge_speed: bool = Field(
+    use_edge_speed: Bool = Field(
         True, description="Use each edge's own speed for the mode (speed_mps / walk_speed_mps from the roads "
         "stage, condition-adjusted); false: the speeds_mps table for every edge")
     departure: AwareDatetime | None = Field(None, description="Departure time (default: the workflow's reference_time)")
-    safety_margin_s: float = Field(
+    safety_margin_s: Float = Field(
         600.0, ge=0, description="Required time between leaving an edge and the fire reaching it, s")
     arrival_raster: Literal["fire_arrival", "fire_arrival_p10", "fire_arrival_p50", "fire_arrival_p90"] = Field(
         "fire_arrival", description="Which arrival raster of the fire_spread step closes the roads (an early "
@@ -74,7 +74,7 @@ class Config(Section):
         "auto", description="auto: close roads by the fire_spread step's forecast when the workflow has one, "
         "else plan without fire (a static evacuation plan, said on the terminal); required: refuse to run "
         "without a forecast; none: ignore the forecast")
-    sample_spacing_m: float | None = Field(
+    sample_spacing_m: Float | None = Field(
         None, gt=0, description="Sampling step along edges for closing times (default: half a pixel)")
     starts: list[PointSpec] = Field(default_factory=list, description="Evacuees' start positions")
     starts_file: InputPath | None = Field(None, description="Point file with more start positions")
@@ -84,21 +84,21 @@ class Config(Section):
     name_field: str = Field("name", description="Attribute holding the point name in the point files")
     mode_field: str = Field(
         "mode", description="Attribute holding an evacuee's travel mode in starts_file (empty: the section's mode)")
-    alternatives: int = Field(3, ge=1, le=10, description="Routes per evacuee (1 = only the fastest)")
-    max_overlap: float = Field(
+    alternatives: Int = Field(3, ge=1, le=10, description="Routes per evacuee (1 = only the fastest)")
+    max_overlap: Float = Field(
         0.7, ge=0, le=1, description="Max shared length fraction of an alternative with a better route")
-    penalty: float = Field(1.5, gt=1, description="Cost factor on used edges when searching alternatives")
+    penalty: Float = Field(1.5, gt=1, description="Cost factor on used edges when searching alternatives")
     road_vectors: InputPath | None = Field(
         None, description="Road vector file (OSM .pbf, GeoJSON, GPKG) to build the graph from when the "
         "workflow has no road_graph step")
-    shelters_may_burn: bool = Field(
+    shelters_may_burn: Bool = Field(
         False, description="Keep shelters that are on fire before anyone can leave for them (fire-rated refuges); "
         "default: such a shelter is no destination, and the terminal says so")
-    snap_warning_m: float = Field(
+    snap_warning_m: Float = Field(
         200.0, gt=0, description="A point farther than this from the road it snaps to is reported on the terminal")
-    max_snap_distance_m: float = Field(
+    max_snap_distance_m: Float = Field(
         2000.0, gt=0, description="A point farther than this from every road is an error")
-    quicklook: bool = Field(True, description="Write quicklooks/routes.png")
+    quicklook: Bool = Field(True, description="Write quicklooks/routes.png")
 
     @model_validator(mode="after")
     def _need_points(self) -> Config:

@@ -22,7 +22,7 @@ from typing import Literal, get_args
 from pydantic import AwareDatetime, Field, ValidationInfo, field_validator, model_validator
 
 from geofire import products as P
-from geofire.config import InputPath, Section
+from geofire.config import Bool, Float, InputPath, Int, Section
 from geofire.stages.contract import Stage, Step
 
 __all__ = ["Config", "ActiveFireConfig", "BurnedAreaConfig", "SmokeConfig", "ValidationConfig", "STAGE"]
@@ -40,13 +40,13 @@ class ActiveFireConfig(Section):
         description="Algorithms to run; those whose bands are missing are skipped with a message naming them")
     primary: Literal["vote", "sentinel_hub", "hu2021", "liu2021", "murphy2016"] = Field(
         "vote", description="Which mask is 'the' active fire: one algorithm, or a vote of all that ran")
-    min_votes: int = Field(2, ge=1, description="Votes a pixel needs when primary is 'vote' "
+    min_votes: Int = Field(2, ge=1, description="Votes a pixel needs when primary is 'vote' "
                                                 "(capped at the number of algorithms that ran)")
     biome: BiomeName = Field("temperate_conifer_forest", description="Biome for Hu et al. (2021) coefficients "
                              "(temperate_broadleaf_forest has none of its own: the temperate conifer set is used)")
     nir_band: Literal["B8A", "B08", "B09"] = Field(
         "B8A", description="NIR band for TAI/HOTMAP/NBR; B09 is an explicit substitute for scenes without B8A")
-    saturation_reflectance: float = Field(6.45, gt=0, description="Reflectance at which B11/B12 count as "
+    saturation_reflectance: Float = Field(6.45, gt=0, description="Reflectance at which B11/B12 count as "
                                                                    "saturated (DN 65535 -> 6.45)")
 
     @model_validator(mode="after")
@@ -65,17 +65,17 @@ class BurnedAreaConfig(Section):
 
     method: Literal["auto", "nbr2", "nbr", "dnbr"] = Field(
         "auto", description="auto: dNBR with a pre-fire scene, else NBR2 (B11/B12), else NBR")
-    threshold: float | None = Field(None, description="Override the literature threshold (dNBR >= 0.10, "
+    threshold: Float | None = Field(None, description="Override the literature threshold (dNBR >= 0.10, "
                                                        "NBR2 < 0, NBR < 0.10); leave unset")
-    min_mapping_unit_m2: float = Field(
+    min_mapping_unit_m2: Float = Field(
         10000.0, ge=0, description="Patches and holes smaller than this are removed/filled")
 
 
 class SmokeConfig(Section):
     """Smoke mask and plume direction."""
 
-    enabled: bool = Field(True, description="Compute the smoke mask and the plume/wind estimate")
-    plume_attach_m: float = Field(1000.0, gt=0, description="Smoke within this distance of the fire source "
+    enabled: Bool = Field(True, description="Compute the smoke mask and the plume/wind estimate")
+    plume_attach_m: Float = Field(1000.0, gt=0, description="Smoke within this distance of the fire source "
                                                             "belongs to its plume")
 
 
@@ -95,21 +95,21 @@ class Config(Section):
     item_id: str | None = Field(None, description="STAC catalog: the item to use (default: the latest)")
     band_names: list[str] | None = Field(None, description="Names of the bands of a multi-band file, in order "
                                                            "(overrides band descriptions)")
-    dn_scale: float | None = Field(None, gt=0, description="GeoTIFF/ENVI/COG: reflectance = (value + dn_offset)"
+    dn_scale: Float | None = Field(None, gt=0, description="GeoTIFF/ENVI/COG: reflectance = (value + dn_offset)"
                                                            " / dn_scale (default: 10000 for DNs, 1 for reflectance)")
-    dn_offset: float | None = Field(None, description="GeoTIFF/ENVI/COG: DN offset (default: by processing "
+    dn_offset: Float | None = Field(None, description="GeoTIFF/ENVI/COG: DN offset (default: by processing "
                                                       "baseline when known, else 0)")
     sensing_time: AwareDatetime | None = Field(None, description="Observation time when the file has none")
     bands: list[str] | None = Field(None, description="Bands to put in the stack (default: all present)")
     resampling: Literal["bilinear", "cubic", "nearest", "average"] = Field(
         "bilinear", description="Resampling for reflectance (masks always nearest)")
-    block_size: int = Field(1024, ge=64, le=8192, description="Block size in pixels for block-wise processing")
+    block_size: Int = Field(1024, ge=64, le=8192, description="Block size in pixels for block-wise processing")
     active_fire: ActiveFireConfig = Field(default_factory=ActiveFireConfig)
     burned_area: BurnedAreaConfig = Field(default_factory=BurnedAreaConfig)
     smoke: SmokeConfig = Field(default_factory=SmokeConfig)
-    cluster_gap_px: int = Field(1, ge=0, le=10, description="Fire pixels this many pixels apart form one cluster")
-    min_polygon_area_m2: float = Field(0.0, ge=0, description="Drop fire/burn polygons smaller than this")
-    quicklooks: bool = Field(True, description="Write the four PNG views into quicklooks/")
+    cluster_gap_px: Int = Field(1, ge=0, le=10, description="Fire pixels this many pixels apart form one cluster")
+    min_polygon_area_m2: Float = Field(0.0, ge=0, description="Drop fire/burn polygons smaller than this")
+    quicklooks: Bool = Field(True, description="Write the four PNG views into quicklooks/")
     validation: ValidationConfig | None = Field(None, description="Score a product against a reference mask")
 
     @field_validator("bands", "band_names")

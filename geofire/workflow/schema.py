@@ -10,7 +10,7 @@ from typing import Any
 
 from pydantic import AwareDatetime, Field, field_validator
 
-from geofire.config import InputPath, Section
+from geofire.config import Bool, Float, InputPath, Section
 from geofire.scenes.config import WatchConfig
 from geofire.stages import STAGES
 from geofire.stages import fire_spread as spread_stage
@@ -31,14 +31,14 @@ class Workflow(Section):
     name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
                       description="Workflow name: names the run folder outputs/NAME/ and NAME.gpkg")
     description: str = Field("", description="One line saying what the workflow is for")
-    synthetic: bool = Field(False, description="Inputs are synthetic: every output says so")
+    synthetic: Bool = Field(False, description="Inputs are synthetic: every output says so")
     aoi: InputPath = Field(description="AOI polygon file (GeoJSON, GeoPackage...) in any CRS")
     crs: str | None = Field(None, description="Processing CRS (projected, metres); default: the AOI's UTM zone")
     reference_time: AwareDatetime = Field(
         description="Clock origin (timezone-aware, e.g. 2022-08-24T06:00:00Z): arrival-time rasters "
         "store minutes since it, routes seconds since it")
-    resolution_m: float = Field(10.0, gt=0, le=1000, description="Processing grid resolution in metres")
-    margin_m: float = Field(0.0, ge=0, description="Extra margin around the AOI bounds, metres")
+    resolution_m: Float = Field(10.0, gt=0, le=1000, description="Processing grid resolution in metres")
+    margin_m: Float = Field(0.0, ge=0, description="Extra margin around the AOI bounds, metres")
 
     satellite: satellite_stage.Config | None = Field(
         None, description="Sentinel-2 scene -> fire products (steps satellite, fire_products)")
