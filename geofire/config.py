@@ -16,7 +16,7 @@ import stat
 from pathlib import Path
 from typing import Annotated, Any
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, ValidationInfo
+from pydantic import AfterValidator, AllowInfNan, BaseModel, ConfigDict, Strict, StrictBool, StrictInt, ValidationInfo
 
 __all__ = ["Section", "Int", "Float", "Bool", "InputPath", "OutputPath", "resolve_path", "validation_context",
            "file_kind"]
@@ -33,8 +33,8 @@ class Section(BaseModel):
 # switch fields of every section use these strict types instead (an int is still a valid Float).
 #: An integer: refuses booleans, strings and floats (even 2.0).
 Int = StrictInt
-#: A real number (ints accepted): refuses booleans and strings.
-Float = StrictFloat
+#: A finite real number (ints accepted): refuses booleans, strings, .inf and .nan.
+Float = Annotated[float, Strict(), AllowInfNan(False)]  # a finite number: .inf / .nan are typos here
 #: true or false: refuses numbers and strings such as "yes".
 Bool = StrictBool
 

@@ -221,3 +221,17 @@ def test_oversized_workflow_file_is_not_read(tmp_path, monkeypatch):
     monkeypatch.setattr(loader, "MAX_FILE_BYTES", 4)
     (problem,) = _problems(big)
     assert "a workflow is a short YAML file" in problem
+
+
+@pytest.mark.parametrize("value", [".inf", "-.inf", ".nan"])
+def test_infinite_or_nan_numbers_are_problems(tmp_path, value):
+    from geofire.workflow.loader import check_workflow
+
+    aoi = tmp_path / "aoi.geojson"
+    aoi.write_text('{"type": "Polygon", "coordinates": [[[106.4, 29.8], [106.5, 29.8], [106.5, 29.9], [106.4, 29.8]]]}')
+    wf = tmp_path / "w.yaml"
+    wf.write_text(f"name: x\naoi: {aoi}\nreference_time: 2022-08-24T06:00:00Z\nmargin_m: {value}\n")
+    model, problems = check_workflow(wf)
+    assert model is None
+    assert [(p.line, p.field) for p in problems] == [(4, "margin_m")]
+    assert "finite number" in problems[0].message
