@@ -1,14 +1,17 @@
 """The command table and :func:`main`.
 
 Exit codes: 0 done; 2 the user's input is wrong (GeofireError: the message says what and
-where); 1 anything else; 130 interrupted.
+where) or the machine stopped the run (disk full, read-only, permission denied: the message
+names the path); 1 anything else; 130 interrupted (Ctrl-C or SIGTERM).
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import logging
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -285,6 +288,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: What to do when the machine stops a run, by errno (an OSError raised anywhere in the run).
+_ENVIRONMENT_ADVICE = {
+    errno.ENOSPC: "the disk is full: free space (old run folders in the output folder can go) or give --out "
+                  "a folder on another disk, then run again",
+    errno.EDQUOT: "your disk quota is used up: free space (old run folders in the output folder can go) or "
+                  "give --out a folder on another disk, then run again",
+    errno.EROFS: "the file system is read-only: give --out a folder on a writable disk",
+    errno.EACCES: "check the permissions (ls -l): the inputs must be readable and the output folder writable "
+                  "by this user, or give --out a folder you own",
+}
+
+
+def _environment_error(exc: BaseException) -> str | None:
+    """The message for an error of the machine rather than of geofire or its input: a full or
+    read-only disk, a permission denied (``exc`` or an error it was raised from); else None.
+    Errors without an errno (GDAL's) are recognised by the system's message text."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        seen.add(id(cur))
+        if isinstance(cur, OSError):
+            code = cur.errno if cur.errno in _ENVIRONMENT_ADVICE else None
+            if code is None and cur.errno is None:
+                code = next((c for c in _ENVIRONMENT_ADVICE if os.strerror(c) in str(cur)), None)
+            if code is not None:
+                where = " -> ".join(os.fspath(f) for f in (cur.filename, cur.filename2) if f is not None)
+                what = f"{os.strerror(code)}: {where}" if where else str(cur)
+                return f"{what}. {_ENVIRONMENT_ADVICE[code]}"
+        cur = cur.__cause__ or (None if cur.__suppress_context__ else cur.__context__)
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -300,6 +335,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return 130
     except Exception as exc:  # unexpected: keep the traceback in the log, a short line for the user
+        environment = _environment_error(exc)
+        if environment is not None:  # disk full, read-only, permission denied: the user can fix it
+            log.debug("environment error", exc_info=True)
+            print(f"error: {environment}", file=sys.stderr)
+            for note in getattr(exc, "__notes__", []):
+                print(note, file=sys.stderr)
+            return 2
         log.debug("unexpected error", exc_info=True)
         print(f"error (unexpected, please report): {type(exc).__name__}: {exc}", file=sys.stderr)
         for note in getattr(exc, "__notes__", []):

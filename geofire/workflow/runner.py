@@ -2,24 +2,37 @@
 
 ``outputs/NAME/<UTC run id>/`` holds everything one run produced plus ``manifest.json``;
 ``outputs/NAME/latest`` points at the newest *successful* run. A step is skipped (its files
-hard-linked from the previous run) when its cache key -- config sections, the fingerprints of
-the external files it reads and of the upstream files it consumes, and the geofire version --
-equals the one recorded in the previous successful run and those files still exist.
+copied from the previous run: a reflink clone where the filesystem supports it, so run folders
+never share a file) when its cache key -- config sections, the fingerprints of the external
+files it reads and of the upstream files it consumes, and the geofire version -- equals the one
+recorded in the previous successful run and those files still exist.
+
+An output folder is geofire's when it holds the marker file ``.geofire`` (written on first use),
+or -- folders from before the marker -- run folders with a geofire ``manifest.json``; a run
+refuses any other non-empty folder before writing anything. SIGTERM
+stops a run like Ctrl-C (manifest ``interrupted``, ``latest`` unchanged); the next run of the
+workflow removes the staging files that killed runs left behind.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import functools
 import hashlib
 import json
 import logging
 import os
 import platform
+import re
 import shutil
+import signal
+import sys
+import threading
 import time
 import traceback
-from collections.abc import Callable
-from contextlib import AbstractContextManager
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from importlib import metadata
@@ -36,8 +49,8 @@ from geofire.stages.contract import RunSettings, Step, StepContext
 from geofire.workflow.fingerprint import FingerprintCache, hash_json
 from geofire.workflow.loader import load_workflow
 from geofire.workflow.locks import exclusive_lock
-from geofire.workflow.schema import Workflow
 from geofire.workflow.resources import check_resources
+from geofire.workflow.schema import Workflow
 from geofire.workflow.wiring import check_wiring
 
 __all__ = ["ALL_STEPS", "RunResult", "StepRecord", "enabled_steps", "make_context", "run_workflow", "versions"]
@@ -179,6 +192,159 @@ def _run_lock(root: Path, name: str) -> AbstractContextManager[None]:
         "to finish; the lock is released automatically when that process ends."))
 
 
+#: A run folder's name (:func:`_new_run_dir`): the UTC start time, ``-N`` when several share a second.
+_RUN_ID = re.compile(r"\d{8}T\d{6}Z(-\d+)?")
+#: The file that marks a folder as a geofire output folder (written by the first run into it).
+MARKER = ".geofire"
+#: What only geofire puts into an output folder: a folder holding nothing else is geofire's.
+_OWN_NAMES = frozenset({MARKER, ".lock", ".fingerprints.json"})
+#: Staging names of geofire's atomic writers, left behind only when their process is killed:
+#: ``atomic_output`` (geofire.grid) writes ``.<stem>.<8 random chars><suffix>`` next to its target,
+#: plus side files GDAL (``.aux.xml``) or SQLite (``-journal``, ``-wal``) add to that name;
+#: ``_point_latest`` stages ``.latest.<pid>``.
+_STAGING_FILE = re.compile(r"\..+\.[a-z0-9_]{8}(\.[A-Za-z0-9]+)?(\.[A-Za-z0-9.]+|-journal|-wal|-shm)?"
+                           r"|\.latest\.\d+")
+#: Staging folders: ``BlockWriter``'s ``.blk-<8 random chars>`` and the ``tmp<8 random chars>`` that
+#: ``write_raster`` and the road-mask writers stage COGs in (``tempfile`` names).
+_STAGING_DIR = re.compile(r"\.blk-[a-z0-9_]{8}|tmp[a-z0-9_]{8}")
+
+
+def _read_manifest(path: Path) -> dict[str, Any] | None:
+    """A geofire manifest at ``path``, or None when there is none (or it is not geofire's)."""
+    try:
+        manifest = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    return manifest if isinstance(manifest, dict) and "geofire_manifest" in manifest else None
+
+
+def _is_output_folder(root: Path, entries: list[Path]) -> bool:
+    """Whether the non-empty folder ``root`` is one geofire wrote (see the module docstring)."""
+    if (root / MARKER).is_file():
+        return True
+    if all(e.name in _OWN_NAMES or _STAGING_FILE.fullmatch(e.name) for e in entries):
+        return True  # a first run killed before it wrote anything else
+    runs = [e for e in entries if _RUN_ID.fullmatch(e.name) and e.is_dir() and not e.is_symlink()]
+    return any(_read_manifest(d / "manifest.json") is not None for d in runs)
+
+
+def _check_out_root(root: Path, name: str) -> None:
+    """Refuse an output folder geofire would damage, before anything is written to it.
+
+    Parameters
+    ----------
+    root : Path
+        The output folder (``--out`` or ``outputs/NAME``).
+    name : str
+        The workflow's name (for the suggested folder).
+
+    Raises
+    ------
+    geofire.errors.ConfigError
+        ``root`` is a file; or holds a ``latest`` that is not a symlink; or is a non-empty folder
+        that geofire did not write.
+    """
+    if root.exists() and not root.is_dir():
+        raise ConfigError(f"output folder {root} is a file, not a folder: give --out the path of a new folder, "
+                          "an empty one, or one geofire wrote before")
+    if not root.is_dir():
+        return
+    latest = root / "latest"
+    if latest.exists() and not latest.is_symlink():
+        what = "folder" if latest.is_dir() else "file"
+        raise ConfigError(f"output folder {root}: {latest} is a {what}, not a symlink. geofire points 'latest' "
+                          f"at the newest successful run with a symlink and would have to replace this {what}; "
+                          "move it elsewhere, or choose another output folder with --out")
+    entries = list(root.iterdir())
+    if entries and not _is_output_folder(root, entries):
+        shown = ", ".join(sorted(e.name for e in entries)[:5]) + (", ..." if len(entries) > 5 else "")
+        raise ConfigError(f"output folder {root} is not empty and geofire did not write it (it holds {shown}). "
+                          "A run writes run folders, 'latest' and catalog.json there and would overwrite files "
+                          f"of the same names: give --out a new or empty folder, e.g. --out {root / name}")
+
+
+def _mark_out_root(root: Path) -> None:
+    """Create ``root`` and its marker file (a folder checked by :func:`_check_out_root`)."""
+    root.mkdir(parents=True, exist_ok=True)
+    marker = root / MARKER
+    if not marker.is_file():
+        marker.write_text("geofire output folder: run folders, 'latest' and catalog.json are written here\n")
+
+
+def _remove_debris(root: Path) -> list[Path]:
+    """Remove the staging files and folders of killed runs; called under the workflow's lock.
+
+    Looks at the top level of ``root`` and, recursively, at every run folder whose manifest does
+    not say ``succeeded`` (a run that finished cleans up after itself).
+
+    Parameters
+    ----------
+    root : Path
+        The output folder.
+
+    Returns
+    -------
+    list of Path
+        What was removed.
+    """
+    removed: list[Path] = []
+
+    def drop(path: Path, is_dir: bool) -> None:
+        try:
+            if is_dir:
+                shutil.rmtree(path)
+            else:
+                path.unlink()
+        except FileNotFoundError:
+            return
+        removed.append(path)
+
+    for entry in root.iterdir():
+        if entry.is_symlink() or entry.is_file():
+            if _STAGING_FILE.fullmatch(entry.name):
+                drop(entry, False)
+        elif entry.is_dir() and _RUN_ID.fullmatch(entry.name):
+            manifest = _read_manifest(entry / "manifest.json")
+            if manifest is not None and manifest.get("status") == "succeeded":
+                continue
+            for folder, dirs, files in os.walk(entry):
+                here = Path(folder)
+                for d in [d for d in dirs if _STAGING_DIR.fullmatch(d) and not (here / d).is_symlink()]:
+                    dirs.remove(d)
+                    drop(here / d, True)
+                for f in files:
+                    if _STAGING_FILE.fullmatch(f):
+                        drop(here / f, False)
+    if removed:
+        log.info("removed %d staging file(s) of interrupted runs: %s", len(removed),
+                 ", ".join(os.fspath(p.relative_to(root)) for p in removed))
+    return removed
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Inside the block, SIGTERM (``systemctl stop``, ``kill``) raises KeyboardInterrupt like
+    Ctrl-C does, once (a second SIGTERM while the run winds down is ignored). Only in the main
+    thread and only where SIGTERM has its default action (a handler of the embedding program wins)."""
+    if (threading.current_thread() is not threading.main_thread()
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL):
+        yield
+        return
+    fired = False
+
+    def on_sigterm(signum: int, frame: Any) -> None:
+        nonlocal fired
+        if not fired:
+            fired = True
+            raise KeyboardInterrupt("SIGTERM")
+
+    signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def _new_run_dir(root: Path) -> tuple[str, Path]:
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     run_id, n = stamp, 1
@@ -210,19 +376,55 @@ def _point_latest(root: Path, run_id: str) -> None:
     os.replace(tmp, root / "latest")  # atomic: readers see the old or the new run, never none
 
 
-def _link_or_copy(src: Path, dst: Path) -> None:
+def _copy_output(src: Path, dst: Path) -> None:
+    """Copy a reused output (file or folder) into the new run folder, file by file with
+    :func:`_clone_file`."""
     dst.parent.mkdir(parents=True, exist_ok=True)
     if src.is_dir():
-        shutil.copytree(src, dst, copy_function=_link_file, dirs_exist_ok=True)
+        shutil.copytree(src, dst, copy_function=_clone_file, dirs_exist_ok=True)
     else:
-        _link_file(src, dst)
+        _clone_file(src, dst)
 
 
-def _link_file(src: str | Path, dst: str | Path) -> None:
+#: ``FICLONE`` from linux/fs.h (``_IOW(0x94, 9, int)``): make a file share another's blocks.
+_FICLONE = 0x40049409
+#: errno values of a filesystem (or kernel) that cannot clone: fall back to a copy.
+_NO_CLONE = frozenset({errno.EOPNOTSUPP, errno.ENOTSUP, errno.EXDEV, errno.EINVAL, errno.ENOTTY,
+                       errno.ENOSYS, errno.EBADF, errno.EPERM})
+
+
+def _clone_file(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> None:
+    """Copy ``src`` to ``dst`` as an independent file: a reflink clone (shared blocks until
+    either is written: instant, no extra space) on Linux filesystems that support it (Btrfs,
+    XFS, bcachefs, ZFS 2.2+), a plain copy elsewhere. Mode and times are kept (like
+    :func:`shutil.copy2`)."""
+    if os.path.lexists(dst):  # a file inside a folder output already copied: this run's, never the source's
+        os.unlink(dst)
+    if sys.platform.startswith("linux"):
+        try:
+            with open(src, "rb") as fin, open(dst, "wb") as fout:
+                fcntl.ioctl(fout.fileno(), _FICLONE, fin.fileno())
+        except OSError as exc:
+            if exc.errno not in _NO_CLONE:
+                raise
+        else:
+            shutil.copystat(src, dst)
+            return
+    shutil.copy2(src, dst)
+
+
+def _finish_manifest(path: Path, manifest: dict[str, Any], status: str, fps: FingerprintCache) -> None:
+    """Record the run's final status. A run that did not succeed keeps the error that stopped it
+    when this write fails too (a full disk): the failure is logged, not raised."""
+    manifest["status"] = status
+    manifest["finished_at"] = datetime.now(UTC).isoformat(timespec="seconds")
     try:
-        os.link(src, dst)
-    except OSError:
-        shutil.copy2(src, dst)
+        fps.save()
+        _write_manifest(path, manifest)
+    except OSError as exc:
+        if status == "succeeded":
+            raise
+        log.warning("could not record status %r in %s: %s", status, path, exc)
 
 
 def _write_manifest(path: Path, manifest: dict[str, Any]) -> None:
@@ -298,7 +500,11 @@ def run_workflow(
     if resources:
         raise ConfigError("\n".join(resources))
 
-    with _run_lock(root, wf.name):
+    _check_out_root(root, wf.name)
+    _mark_out_root(root)
+
+    with _sigterm_as_interrupt(), _run_lock(root, wf.name):
+        _remove_debris(root)
         prev_dir, prev = _previous_manifest(root)
         prev_steps = {s["name"]: s for s in (prev or {}).get("steps", [])}
         run_id, run_dir = _new_run_dir(root)
@@ -373,11 +579,11 @@ def run_workflow(
                 produced_fps.update(record.output_fingerprints)
             else:
                 status = "succeeded"
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (see _sigterm_as_interrupt)
+            status = "interrupted"
+            raise
         finally:
-            fps.save()
-            manifest["status"] = status
-            manifest["finished_at"] = datetime.now(UTC).isoformat(timespec="seconds")
-            _write_manifest(manifest_path, manifest)
+            _finish_manifest(manifest_path, manifest, status, fps)
         result = RunResult(wf.name, run_id, run_dir, status, records, manifest_path)
         if status == "succeeded":
             _point_latest(root, run_id)
@@ -386,14 +592,20 @@ def run_workflow(
                 for hook in stage.on_success:
                     hook(run_dir, settings, getattr(wf, stage.section, None), aoi)
         else:
-            failed = records[-1] if records else None
-            exc = failed.__dict__.get("_exc") if failed is not None else None
-            if exc is not None:
-                kept = (f"'latest' still points at the previous good run {prev_dir.name}" if prev_dir
-                        else "no run of this workflow has succeeded yet, so there is no 'latest'")
-                exc.add_note(f"run folder {run_dir} keeps its manifest; {kept}")
-                raise exc
+            _raise_step_error(records, run_dir, prev_dir)
         return result
+
+
+def _raise_step_error(records: list[StepRecord], run_dir: Path, prev_dir: Path | None) -> None:
+    """Raise the error of the failed last step (if it kept one), noting where the run folder and
+    ``latest`` stand."""
+    failed = records[-1] if records else None
+    exc = failed.__dict__.get("_exc") if failed is not None else None
+    if exc is not None:
+        kept = (f"'latest' still points at the previous good run {prev_dir.name}" if prev_dir
+                else "no run of this workflow has succeeded yet, so there is no 'latest'")
+        exc.add_note(f"run folder {run_dir} keeps its manifest; {kept}")
+        raise exc
 
 
 def _try_reuse(step: Step, key: str, used: list[str], prev_dir: Path | None, old: dict[str, Any], run_dir: Path,
@@ -413,7 +625,7 @@ def _try_reuse(step: Step, key: str, used: list[str], prev_dir: Path | None, old
             return None
     t0 = time.perf_counter()
     for rel in sorted(set(outputs.values())):
-        _link_or_copy(prev_dir / rel, run_dir / rel)
+        _copy_output(prev_dir / rel, run_dir / rel)
     return StepRecord(step.name, "skipped", round(time.perf_counter() - t0, 3), dict(outputs), key,
                       f"unchanged since run {prev_dir.name}", used_inputs=sorted(set(used)),
                       output_fingerprints=dict(recorded), notices=list(old.get("notices", [])))
