@@ -119,7 +119,8 @@ def _stack_bands(satellite: Any) -> int:
     from geofire.sentinel2.bands import BAND_NAMES
 
     # default "all bands present": at most the 13 Sentinel-2 bands
-    return len(satellite.bands) if satellite.bands else len(BAND_NAMES)
+    bands = getattr(satellite, "bands", None)
+    return len(bands) if bands else len(BAND_NAMES)
 
 
 def check_resources(workflow: Any, *, out_root: str | os.PathLike[str] | None = None, aoi: Any = None,
@@ -171,12 +172,12 @@ def check_resources(workflow: Any, *, out_root: str | os.PathLike[str] | None = 
     sat = getattr(workflow, "satellite", None)
     if sat is not None:
         bands = _stack_bands(sat)
-        scenes = 2 if sat.pre_fire_scene is not None else 1
+        scenes = 2 if getattr(sat, "pre_fire_scene", None) is not None else 1
         staging.append((f"satellite stack ({cols} x {rows} pixels x {bands} bands x 4 bytes + masks"
                         f"{', twice with the pre-fire scene' if scenes == 2 else ''})",
                         scenes * pixels * (bands * 4 + 1)))
     roads = getattr(workflow, "roads", None)
-    if roads is not None and roads.ortho is not None:
+    if roads is not None and getattr(roads, "ortho", None) is not None:
         try:
             with open_raster(roads.ortho) as ds:
                 o_cols, o_rows, o_count = int(ds.width), int(ds.height), int(ds.count)
