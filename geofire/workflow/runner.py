@@ -444,7 +444,7 @@ def run_workflow(
     """Run every enabled step of a workflow into a new run folder.
 
     The wiring is checked first (:func:`geofire.workflow.wiring.check_wiring`); a step whose
-    cache key matches the previous successful run is skipped and its files linked in.
+    cache key matches the previous successful run is skipped and its files copied in.
 
     Parameters
     ----------

@@ -7,7 +7,7 @@ One round (:meth:`Watcher.run_once`) does, for every workflow:
 2. record new scene keys (product ID + processing baseline or STAC ``updated``) in the state;
 3. run the workflow once per due scene, oldest pass first, with the satellite scene replaced
    (:func:`scene_variant`); the runner's cache reruns only the satellite-dependent steps and
-   hard-links the rest (the road graph) from the previous run; every run is a normal run
+   copies the rest (the road graph) from the previous run; every run is a normal run
    folder with its manifest;
 4. failures are retried with exponential backoff up to ``max_attempts``; one failing scene
    or workflow never stops the others.
