@@ -156,8 +156,10 @@ def test_clone_falls_back_to_a_copy_and_reports_a_full_disk(tmp_path, monkeypatc
 # ---- 3. SIGTERM is Ctrl-C --------------------------------------------------------------------------
 
 _SCRIPT = textwrap.dedent("""
-    import sys, time
+    import signal, sys, time
     from pathlib import Path
+    # as in a terminal: a shell starts background jobs with SIGINT ignored, which Python keeps
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from geofire.cli.main import main
     from geofire.grid import atomic_output
     from geofire.stages.contract import Step
