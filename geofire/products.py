@@ -73,8 +73,6 @@ EXPORT_VALIDATION: Final = "export_validation"
 #: The export step's maps (``quicklook_overview``, ``quicklook_routes``, ...).
 MAP_QUICKLOOK: Final = "quicklook_*"
 MAP_ANIMATION: Final = "animation_*"
-#: QML sidecar styles of the rasters.
-RASTER_STYLE: Final = "style_*"
 
 
 def burn_probability(hours: float) -> str:

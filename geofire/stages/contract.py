@@ -170,10 +170,6 @@ def _no_files(config: Any) -> list[Path]:
     return []
 
 
-def _section_present(config: Any) -> bool:
-    return config is not None
-
-
 def matches(name: str, patterns: tuple[str, ...] | list[str]) -> bool:
     """Whether a product name is one of ``patterns`` (exact names or shell-style patterns)."""
     return any(name == p or fnmatch.fnmatchcase(name, p) for p in patterns)
@@ -252,7 +248,7 @@ class Step(Generic[C]):
         cfg = self.config_of(workflow)
         if self.enabled is not None:
             return bool(self.enabled(cfg))
-        return self.section is None or _section_present(cfg)
+        return self.section is None or cfg is not None
 
     def cache_sections(self) -> tuple[str, ...]:
         """Workflow fields whose values enter the step's cache key."""
@@ -277,12 +273,6 @@ class Step(Generic[C]):
         """Whether ``product`` is one this step declares (always or depending on the data)."""
         return product in self.produces_for(workflow) or matches(product, self.may_produce)
 
-    def describe(self) -> dict[str, Any]:
-        """The step's declaration as plain data (for ``geofire info`` and the docs)."""
-        return {"name": self.name, "section": self.section, "sections": list(self.cache_sections()),
-                "needs": list(self.needs) if not callable(self.needs) else "depends on the section",
-                "produces": list(self.produces) if not callable(self.produces) else "depends on the section",
-                "may_produce": list(self.may_produce)}
 
 
 #: Called by the runner after a whole run succeeded: ``hook(run_dir, settings, config, aoi)``.

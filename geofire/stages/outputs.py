@@ -77,7 +77,7 @@ STAGE = Stage("outputs", Config, (
         sections=("outputs", "name", "synthetic"),
         optional=_READS,
         produces=(P.EXPORT_VALIDATION,),
-        may_produce=(P.GPKG, P.FIRE_GEOJSON, P.QGIS_PROJECT, P.MAP_QUICKLOOK, P.MAP_ANIMATION, P.RASTER_STYLE),
+        may_produce=(P.GPKG, P.FIRE_GEOJSON, P.QGIS_PROJECT, P.MAP_QUICKLOOK, P.MAP_ANIMATION),
         description="styled GeoPackage, RFC 7946 GeoJSON, COG checks, QGIS project, quicklooks",
     ),
 ), on_success=(_write_stac,))

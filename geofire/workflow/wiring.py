@@ -75,8 +75,9 @@ def producers_of(product: str, workflow: Any, steps: Sequence[Step] | None = Non
     """
     out = []
     for s in ALL_STEPS if steps is None else steps:
-        if s.may_write(product, workflow) if s.config_of(workflow) is not None or s.section is None \
-                else _may_write_by_default(s, product):
+        configured = s.section is None or s.config_of(workflow) is not None
+        writes = s.may_write(product, workflow) if configured else _may_write_by_default(s, product)
+        if writes:
             out.append(s)
     return out
 
