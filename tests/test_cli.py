@@ -69,18 +69,24 @@ def test_run_user_error_exit_code_2_without_traceback(tmp_path):
     assert "aoi: file not found" in proc.stderr
 
 
-def _routing_only_workflow(tmp_path, aoi_file, extra: str = ""):
-    roads = tmp_path / "roads.geojson"
-    roads.write_text(json.dumps({"type": "FeatureCollection", "features": [{
-        "type": "Feature", "properties": {"highway": "primary", "name": "Valley Road"},
-        "geometry": {"type": "LineString", "coordinates": [[119.9, 28.6], [120.1, 28.7]]}}]}))
+_ONE_ROAD = [[[119.9, 28.6], [120.1, 28.7]]]
+
+
+def _routing_only_workflow(tmp_path, aoi_file, extra: str = "", roads: list = _ONE_ROAD,
+                           start: str = "{id: a, lon: 119.95, lat: 28.62}",
+                           shelter: str = "{id: s, lon: 120.05, lat: 28.68}"):
+    """A workflow with only a routing section on primary roads given as lon/lat lines."""
+    path = tmp_path / "roads.geojson"
+    path.write_text(json.dumps({"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"highway": "primary", "name": "Valley Road"},
+         "geometry": {"type": "LineString", "coordinates": line}} for line in roads]}))
     wf = tmp_path / "w.yaml"
     wf.write_text(
         f"name: x\naoi: {aoi_file}\nreference_time: 2022-08-24T06:00:00Z\n"
         "routing:\n"
-        f"  road_vectors: {roads}\n"
-        "  starts: [{id: a, lon: 119.95, lat: 28.62}]\n"
-        "  shelters: [{id: s, lon: 120.05, lat: 28.68}]\n"
+        f"  road_vectors: {path}\n"
+        f"  starts: [{start}]\n"
+        f"  shelters: [{shelter}]\n"
         f"{extra}"
         "outputs: {quicklooks: false, animation: false, qgis_project: false}\n"
     )
@@ -127,21 +133,11 @@ def test_fail_on_trapped_exits_3_and_names_the_group(tmp_path, aoi_file, capsys,
     """A group with no route is said on the terminal by name; --fail-on-trapped makes it exit 3."""
     from geofire.cli.main import EXIT_TRAPPED
 
-    roads = tmp_path / "roads.geojson"
     # two separate roads: the start's road does not reach the shelter's
-    roads.write_text(json.dumps({"type": "FeatureCollection", "features": [
-        {"type": "Feature", "properties": {"highway": "primary"},
-         "geometry": {"type": "LineString", "coordinates": [[119.90, 28.60], [119.96, 28.63]]}},
-        {"type": "Feature", "properties": {"highway": "primary"},
-         "geometry": {"type": "LineString", "coordinates": [[120.04, 28.67], [120.10, 28.70]]}}]}))
-    wf = tmp_path / "w.yaml"
-    wf.write_text(
-        f"name: x\naoi: {aoi_file}\nreference_time: 2022-08-24T06:00:00Z\n"
-        "routing:\n"
-        f"  road_vectors: {roads}\n"
-        "  starts: [{id: farm, name: Hill farm, lon: 119.93, lat: 28.615}]\n"
-        "  shelters: [{id: s, lon: 120.07, lat: 28.685}]\n"
-        "outputs: {quicklooks: false, animation: false, qgis_project: false}\n")
+    wf = _routing_only_workflow(tmp_path, aoi_file, roads=[[[119.90, 28.60], [119.96, 28.63]],
+                                                           [[120.04, 28.67], [120.10, 28.70]]],
+                                start="{id: farm, name: Hill farm, lon: 119.93, lat: 28.615}",
+                                shelter="{id: s, lon: 120.07, lat: 28.685}")
     out = tmp_path / "out"
     assert main(["-q", "run", str(wf), "--out", str(out)]) == 0  # the run itself succeeded
     err = capsys.readouterr().err
