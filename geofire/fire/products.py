@@ -42,9 +42,12 @@ class FireParams:
 
     Parameters
     ----------
+    active_fire_enabled : bool
+        Run the active-fire detection at all (False: only burned area, indices and smoke).
     algorithms : list of str
         Active-fire algorithms to run (:data:`geofire.fire.active.ALGORITHMS`); those whose
-        bands the stack lacks are skipped with a warning.
+        bands the stack lacks are skipped with a warning. When none can run the active fire
+        is skipped (said in :attr:`FireOutputs.skipped`) and the other products still run.
     primary : str
         ``vote`` (a pixel is fire where at least ``min_votes`` algorithms agree) or one of
         ``algorithms``: the mask behind ``active_fire``.
@@ -79,6 +82,7 @@ class FireParams:
         The inputs are synthetic (recorded in the summary, stamped on the quicklooks).
     """
 
+    active_fire_enabled: bool = True
     algorithms: list[str] = field(default_factory=lambda: ["sentinel_hub", "hu2021", "liu2021", "murphy2016"])
     primary: str = "vote"
     min_votes: int = 2
@@ -113,6 +117,9 @@ class FireOutputs:
         View name -> PNG path.
     clusters : list of FireCluster
         Fire clusters, strongest first.
+    skipped : dict of str to str
+        Products that could not be made (``active_fire``, ``smoke``, ``burned_area``) -> why, in
+        words; the caller says these to the user.
     """
 
     rasters: dict[str, Path]
@@ -120,6 +127,7 @@ class FireOutputs:
     summary: dict[str, Any]
     quicklooks: dict[str, Path]
     clusters: list[FireCluster]
+    skipped: dict[str, str] = field(default_factory=dict)
 
 
 def _band_indices(ds: Any) -> dict[str, int]:
@@ -189,8 +197,6 @@ def compute_fire_products(
     ConfigError
         An unknown algorithm, a primary algorithm that is neither ``vote`` nor one of
         ``params.algorithms``, or a pre-fire stack on another grid.
-    MissingBandsError
-        No active-fire algorithm (or not the primary one) can run on the stack's bands.
     """
     import rasterio
 
@@ -219,6 +225,8 @@ class _Plan:
     nir_pre: str
     do_dnbr: bool
     smoke_ok: bool
+    #: product -> why it is not made (said to the user)
+    skipped_products: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -258,9 +266,13 @@ def _check_params(params: FireParams) -> None:
         raise ConfigError(f"active_fire.primary {params.primary!r} must be 'vote' or one of {params.algorithms}")
 
 
-def _runnable_algorithms(params: FireParams, present: set[str]) -> tuple[list[str], dict[str, str], int]:
-    """The active-fire algorithms the bands allow, why the others are skipped, and the votes
-    needed (lowered to the number that can run)."""
+def _runnable_algorithms(params: FireParams, present: set[str]
+                         ) -> tuple[list[str], dict[str, str], int, str | None]:
+    """The active-fire algorithms the bands allow, why the others are skipped, the votes
+    needed (lowered to the number that can run) and, when none can run, why the active fire
+    as a whole is skipped."""
+    if not params.active_fire_enabled:
+        return [], {}, 0, "switched off (satellite.active_fire.enabled: false)"
     runnable = [a for a in params.algorithms if set(active.required_bands(a, params.nir_band)) <= present]
     skipped = {a: str(MissingBandsError(active.required_bands(a, params.nir_band), sorted(present), a))
                for a in params.algorithms if a not in runnable}
@@ -268,34 +280,35 @@ def _runnable_algorithms(params: FireParams, present: set[str]) -> tuple[list[st
         log.warning("active fire: %s skipped: %s", a, why)
     if not runnable:
         needed = sorted({b for a in params.algorithms for b in active.required_bands(a, params.nir_band)})
-        raise MissingBandsError(needed, sorted(present),
-                                f"any of the active-fire algorithms {', '.join(params.algorithms)}")
+        what = f"any of the active-fire algorithms {', '.join(params.algorithms)}"
+        return [], skipped, 0, str(MissingBandsError(needed, sorted(present), what))
     if params.primary != "vote" and params.primary not in runnable:
-        raise MissingBandsError(active.required_bands(params.primary, params.nir_band), sorted(present),
-                                f"the primary active-fire algorithm {params.primary}")
+        # another detector than the one asked for is not substituted: the active fire is skipped
+        why = str(MissingBandsError(active.required_bands(params.primary, params.nir_band), sorted(present),
+                                    f"the primary active-fire algorithm {params.primary}"))
+        return [], skipped, 0, why + " (or set active_fire.primary: vote to use the algorithms that can run)"
     min_votes = params.min_votes
     if params.primary == "vote" and min_votes > len(runnable):
         log.warning("active fire: vote needs %d votes but only %d algorithms can run (%s); using %d",
                     min_votes, len(runnable), ", ".join(runnable), len(runnable))
         min_votes = len(runnable)
-    return runnable, skipped, min_votes
+    return runnable, skipped, min_votes, None
 
 
 def _burned_method(params: FireParams, present: set[str], pre_ds: Any, pre_present: set[str], grid: GeoGrid,
-                   pre_stack_path: Path | None) -> str | None:
-    """The burned-area method the bands allow (None: skipped, with a warning)."""
+                   pre_stack_path: Path | None) -> tuple[str | None, str | None]:
+    """The burned-area method the bands allow, or (None, why it is skipped)."""
     marker = np.zeros((1, 1), "float32")  # choose_method only looks at which bands exist
     try:
         method = burned.choose_method(dict.fromkeys(present, marker),
                                       dict.fromkeys(pre_present, marker) if pre_ds else None,
                                       params.burned_method, params.nir_band)
     except MissingBandsError as exc:
-        method = None
-        log.warning("burned area skipped: %s", exc)
+        return None, str(exc)
     if method == "dnbr" and pre_ds is not None:
         if GeoGrid.from_dataset(pre_ds).shape != grid.shape:
             raise ConfigError(f"{pre_stack_path}: the pre-fire stack is not on the post-fire grid")
-    return method
+    return method, None
 
 
 def _index_functions(params: FireParams) -> dict[str, tuple[tuple[str, ...], Callable[..., np.ndarray]]]:
@@ -316,13 +329,14 @@ def _plan(stack_path: Path, params: FireParams, pre_stack_path: Path | None) -> 
         tags = ds.tags()
     observed_at = tags.get("SENSING_TIME") or None
     t_obs = parse_time(observed_at) if observed_at else None
-    runnable, skipped, min_votes = _runnable_algorithms(params, present)
-    halo = active.halo_for(runnable)
+    runnable, skipped, min_votes, fire_skip = _runnable_algorithms(params, present)
+    skipped_products = {"active_fire": fire_skip} if fire_skip else {}
+    halo = active.halo_for(runnable) if runnable else 0
 
     pre_ds = open_raster(pre_stack_path) if pre_stack_path else None
     pre_present: set[str] = set(_band_indices(pre_ds)) if pre_ds else set()
     try:
-        method = _burned_method(params, present, pre_ds, pre_present, grid, pre_stack_path)
+        method, burn_skip = _burned_method(params, present, pre_ds, pre_present, grid, pre_stack_path)
     except BaseException:
         if pre_ds is not None:
             pre_ds.close()
@@ -334,10 +348,14 @@ def _plan(stack_path: Path, params: FireParams, pre_stack_path: Path | None) -> 
         params.nir_band in present or "B8A" in present or "B08" in present) and "B12" in present
     smoke_ok = params.smoke_enabled and set(smoke.SMOKE_REQUIRED) <= present
     if params.smoke_enabled and not smoke_ok:
-        log.warning("smoke skipped: %s",
-                    MissingBandsError(list(smoke.SMOKE_REQUIRED), sorted(present), "the smoke mask"))
+        skipped_products["smoke"] = str(MissingBandsError(list(smoke.SMOKE_REQUIRED), sorted(present),
+                                                          "the smoke mask and the plume direction"))
+    if burn_skip:
+        skipped_products["burned_area"] = burn_skip
+    for product, why in skipped_products.items():
+        log.warning("%s skipped: %s", product, why)
     return _Plan(grid, observed_at, t_obs, present, runnable, skipped, min_votes, halo, pre_ds, method, index_fns,
-                 idx_names, nir_pre, do_dnbr, smoke_ok)
+                 idx_names, nir_pre, do_dnbr, smoke_ok, skipped_products)
 
 
 def _open_writers(plan: _Plan, params: FireParams, out_dir: Path) -> tuple[dict[str, BlockWriter], dict[str, Path]]:
@@ -362,7 +380,8 @@ def _open_writers(plan: _Plan, params: FireParams, out_dir: Path) -> tuple[dict[
         writer(f"active_fire_{a}", "uint8", 255, ov="nearest")
     if plan.smoke_ok:
         writer("smoke", "uint8", 255, desc="smoke; 0 no 1 smoke 255 no data", ov="nearest")
-    writer("active_fire", "uint8", 255, desc=f"active fire ({params.primary})", ov="nearest")
+    if plan.runnable:
+        writer("active_fire", "uint8", 255, desc=f"active fire ({params.primary})", ov="nearest")
     return writers, rasters
 
 
@@ -433,6 +452,8 @@ def _active_fire_block(plan: _Plan, params: FireParams, acc: _Accumulators, writ
                        padded: Window) -> np.ndarray:
     """Each algorithm's mask and the primary mask of one block (written and counted); returns the primary."""
     sl = core.toslices()
+    if not plan.runnable:
+        return np.zeros(valid_c.shape, dtype=bool)
     masks_alg: dict[str, np.ndarray] = {}
     for a in plan.runnable:
         m = active.ALGORITHMS[a](bands_p, nir=params.nir_band, biome=params.biome, saturation=params.saturation)
@@ -551,7 +572,9 @@ def _summary(plan: _Plan, params: FireParams, acc: _Accumulators, clusters: list
         "wind_confidence": round(plume.confidence, 3) if plume else None,
         "plume": ({"azimuth_deg": round(plume.azimuth_deg, 2), "length_m": round(plume.length_m, 1),
                    "n_pixels": plume.n_pixels} if plume else None),
-        "active_fire": {"algorithms_run": runnable, "skipped": plan.skipped, "primary": params.primary,
+        "skipped_products": plan.skipped_products,
+        "active_fire": {"computed": bool(runnable), "algorithms_run": runnable, "skipped": plan.skipped,
+                        "primary": params.primary,
                         "min_votes": plan.min_votes if params.primary == "vote" else None,
                         "n_pixels": n_fire, "nir_band": params.nir_band,
                         "biome": params.biome if "hu2021" in runnable else None,
@@ -583,25 +606,28 @@ def _compute(stack_path: Path, masks_path: Path | None, out_dir: Path, params: F
         if plan.pre_ds is not None:
             plan.pre_ds.close()
 
-    rasters["active_fire_agreement"] = _write_agreement(out_dir, plan, params, acc.fire_count)
-    agreement = _Agreement(acc.fire_count, len(plan.runnable))
+    if plan.runnable:
+        rasters["active_fire_agreement"] = _write_agreement(out_dir, plan, params, acc.fire_count)
+    agreement = _Agreement(acc.fire_count, max(1, len(plan.runnable)))
     # --- fire source, plume and the small vector layers first, then free their masks
     clusters, plume = _source_and_plume(plan, params, acc, agreement)
-    vecs = _vectors(plan.grid, plan.t_obs, params, acc.primary_mask, agreement, acc.smoke_mask, clusters, plume)
+    vecs = _vectors(plan.grid, plan.t_obs, params, acc.primary_mask, agreement, acc.smoke_mask, clusters, plume,
+                    bool(plan.runnable))
     n_smoke = int(acc.smoke_mask.sum()) if acc.smoke_mask is not None else None
     n_fire = int(acc.primary_mask.sum())
     del agreement
     acc.release_fire_masks()
 
     ba_codes = _burned_area(out_dir, plan, params, acc, rasters, vecs)
-    vecs = {k: vecs[k] for k in ("active_fire", "burned_area", "smoke", "fire_source", "fire_clusters", "plume")}
+    vecs = {k: vecs[k] for k in ("active_fire", "burned_area", "smoke", "fire_source", "fire_clusters", "plume")
+            if k in vecs}
     summary = _summary(plan, params, acc, clusters, plume, n_fire, n_smoke, ba_codes)
 
     qls: dict[str, Path] = {}
     if params.quicklooks and quicklook_dir is not None:
-        qls = _quicklooks(stack_path, Path(quicklook_dir), plan.grid, rasters["active_fire"], plan.present,
+        qls = _quicklooks(stack_path, Path(quicklook_dir), plan.grid, rasters.get("active_fire"), plan.present,
                           params.synthetic, iso_utc(plan.t_obs))
-    return FireOutputs(rasters, vecs, summary, qls, clusters)
+    return FireOutputs(rasters, vecs, summary, qls, clusters, dict(plan.skipped_products))
 
 
 class _Agreement:
@@ -631,15 +657,17 @@ class _SparseB12:
 
 
 def _vectors(grid: GeoGrid, t_obs: datetime | None, params: FireParams, primary: np.ndarray, agreement: Any,
-             smoke_mask: np.ndarray | None, clusters: list[FireCluster], plume: smoke.Plume | None) -> dict[str, Any]:
+             smoke_mask: np.ndarray | None, clusters: list[FireCluster], plume: smoke.Plume | None,
+             ran_fire: bool) -> dict[str, Any]:
     import geopandas as gpd
     from shapely.geometry import LineString, Point
 
     crs = grid.crs.to_wkt()
     t = iso_utc(t_obs)
     out: dict[str, Any] = {}
-    out["active_fire"] = mask_to_polygons(primary, grid, observed_at=t_obs, algorithm=params.primary,
-                                          confidence=agreement, min_area_m2=params.min_polygon_area_m2)
+    if ran_fire:  # a layer of no features would read as "no fire seen" where nothing was looked for
+        out["active_fire"] = mask_to_polygons(primary, grid, observed_at=t_obs, algorithm=params.primary,
+                                              confidence=agreement, min_area_m2=params.min_polygon_area_m2)
     if smoke_mask is not None:
         out["smoke"] = mask_to_polygons(smoke_mask, grid, observed_at=t_obs, algorithm="smoke_blue_swir",
                                         min_area_m2=max(params.min_polygon_area_m2, 4 * grid.res[0] * grid.res[1]))
@@ -719,16 +747,19 @@ def write_summary(path: Path, summary: dict[str, Any]) -> Path:
     return path
 
 
-def _quicklooks(stack_path: Path, qdir: Path, grid: GeoGrid, fire_path: Path, present: set[str], synthetic: bool,
-                when: str | None) -> dict[str, Path]:
+def _quicklooks(stack_path: Path, qdir: Path, grid: GeoGrid, fire_path: Path | None, present: set[str],
+                synthetic: bool, when: str | None) -> dict[str, Path]:
     """The four views as PNGs from a decimated read of the stack (<= 1200 px long side)."""
 
     step = max(1, int(math.ceil(max(grid.shape) / 1200)))
     h, w = math.ceil(grid.height / step), math.ceil(grid.width / step)
     with open_raster(stack_path) as ds:
         bands = {n: ds.read(i, out_shape=(h, w)).astype("float32") for n, i in _band_indices(ds).items()}
-    with open_raster(fire_path) as ds:
-        fire = ds.read(1) == 1
+    if fire_path is None:
+        fire = np.zeros(grid.shape, dtype=bool)
+    else:
+        with open_raster(fire_path) as ds:
+            fire = ds.read(1) == 1
     if step > 1:  # a decimated pixel is fire when any pixel of its step x step block is
         pad = np.zeros((h * step, w * step), dtype=bool)
         pad[:grid.height, :grid.width] = fire
@@ -746,6 +777,8 @@ def _quicklooks(stack_path: Path, qdir: Path, grid: GeoGrid, fire_path: Path, pr
     }
     for name, (title, fn) in makers.items():
         need = views.VIEW_BANDS[name]
+        if name == "active_fire" and fire_path is None:
+            continue  # no active fire was computed: a view without it would read as "none seen"
         if not set(need) <= present:
             log.info("quicklook %s skipped: needs %s, the scene has %s", name, ", ".join(need),
                      ", ".join(sorted(present)))

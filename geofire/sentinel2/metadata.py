@@ -98,6 +98,10 @@ class ProductInfo:
     #: relative paths (no extension) of the image files listed in the metadata.
     image_files: list[str] = field(default_factory=list)
     cloud_cover: float | None = None
+    #: the sensing time was guessed (from a file name or a date without time of day) ...
+    time_guessed: bool = False
+    #: ... and how, in words, for the user
+    time_note: str = ""
 
     def offset(self, band: str) -> float:
         if band in self.offsets:

@@ -66,6 +66,8 @@ class SceneSource:
     bands: dict[str, BandRef]
     info: ProductInfo = field(default_factory=ProductInfo)
     scl: BandRef | None = None
+    #: facts the user should hear about how the scene was read (a guessed time, an assumed offset)
+    notes: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.bands = dict(sorted(self.bands.items(), key=lambda kv: BAND_NAMES.index(kv[0])))  # product order
@@ -86,7 +88,7 @@ class SceneSource:
 def open_source(
     path: str | os.PathLike[str],
     *,
-    band_names: list[str] | None = None,
+    band_names: list[str | None] | None = None,
     dn_scale: float | None = None,
     dn_offset: float | None = None,
     sensing_time: datetime | None = None,
@@ -107,7 +109,8 @@ def open_source(
         A .SAFE folder or .zip, an ``MTD_MSIL1C/2A.xml``, a folder of band GeoTIFFs, a
         multi-band GeoTIFF/ENVI file or a STAC item/catalog JSON.
     band_names
-        Band names (e.g. ``"B04"``) of a multi-band file, in band order.
+        Band names (e.g. ``"B04"``) of a multi-band file, in band order; None for a layer to
+        ignore (a true-colour or any other non-Sentinel-2 layer).
     dn_scale
         Quantification value: reflectance = (DN + ``dn_offset``) / ``dn_scale``.
     dn_offset
@@ -139,15 +142,23 @@ def open_source(
     elif p.is_file() and re.fullmatch(r"MTD_MSIL(1C|2A)\.xml", p.name):
         src = _open_safe_dir(p.parent)
     elif p.is_file() and p.suffix.lower() == ".json":
-        src = _open_stac(p, item_id=item_id)
+        src = _open_stac(p, item_id=item_id, dn_scale=dn_scale, dn_offset=dn_offset)
     elif p.is_dir():
         src = _open_folder(p, dn_scale=dn_scale, dn_offset=dn_offset)
     elif p.is_file():
         src = _open_multiband(p, band_names=band_names, dn_scale=dn_scale, dn_offset=dn_offset)
     else:
         raise InputDataError(f"{p}: not a recognised Sentinel-2 input")
-    if sensing_time is not None and src.info.sensing_time is None:
+    if src.info.time_note:
+        src.notes.append(src.info.time_note)
+    if sensing_time is not None and (src.info.sensing_time is None or src.info.time_guessed):
         src.info.sensing_time = sensing_time
+        src.notes = [n for n in src.notes if "sensing" not in n]
+    elif src.info.sensing_time is None:
+        src.notes.append(f"{p.name}: the scene carries no sensing time; set satellite.sensing_time so the fire "
+                         "is placed in time (until then the workflow's reference time is used)")
+    for note in src.notes:
+        log.warning("%s", note)
     if not src.bands:
         raise InputDataError(f"{p}: no Sentinel-2 band found (looked for B01..B12/B8A by file name, band "
                              "description or STAC asset key)")
@@ -252,15 +263,16 @@ def _raster_meta(path: str) -> dict[str, Any]:
         return {"dtype": ds.dtypes[0], "count": ds.count, "nodata": ds.nodata,
                 "descriptions": list(ds.descriptions), "tags": ds.tags(),
                 "band_tags": [ds.tags(i) for i in range(1, ds.count + 1)],
-                "sample_max": _sample_max(ds)}
+                "sample_max": _sample_max(ds),
+                "sample_max_by_band": [_sample_max(ds, i) for i in range(1, ds.count + 1)]}
 
 
-def _sample_max(ds: Any) -> float:
-    """Max of a decimated read of band 1 (cheap: overview or strided read)."""
+def _sample_max(ds: Any, band: int = 1) -> float:
+    """Max of a decimated read of one band (cheap: overview or strided read)."""
     import numpy as np
 
     h, w = max(1, min(ds.height, 256)), max(1, min(ds.width, 256))
-    arr = ds.read(1, out_shape=(h, w), masked=True)
+    arr = ds.read(band, out_shape=(h, w), masked=True)
     vals = np.asarray(arr.compressed(), dtype="float64")
     vals = vals[np.isfinite(vals)]
     return float(vals.max()) if vals.size else 0.0
@@ -300,6 +312,10 @@ def _info_from_tags(tags: dict[str, str], name_hint: str) -> ProductInfo:
         m = re.search(r"(20\d{6})(?:T(\d{6}))?", name_hint)
         if m:
             info.sensing_time = parse_time(m.group(1) + "T" + (m.group(2) or "000000"))
+            info.time_guessed = True
+            info.time_note = (f"{name_hint}: sensing time {info.sensing_time:%Y-%m-%d %H:%M} UTC taken from the file "
+                              "name" + ("" if m.group(2) else " (no time of day there: midnight assumed)")
+                              + "; set satellite.sensing_time if it is wrong")
     return info
 
 
@@ -339,7 +355,7 @@ def _open_folder(folder: Path, *, dn_scale: float | None, dn_offset: float | Non
     return SceneSource(folder, "folder", bands, info or ProductInfo(), scl_ref)
 
 
-def _open_multiband(path: Path, *, band_names: list[str] | None, dn_scale: float | None,
+def _open_multiband(path: Path, *, band_names: list[str | None] | None, dn_scale: float | None,
                     dn_offset: float | None) -> SceneSource:
     meta = _raster_meta(str(path))
     n = meta["count"]
@@ -362,9 +378,9 @@ def _open_multiband(path: Path, *, band_names: list[str] | None, dn_scale: float
         m = re.search(r"(?<!\d)(20\d{2}[01]\d[0-3]\d)(?!\d)", " ".join(d or "" for d in meta["descriptions"]))
         if m:
             info.sensing_time = parse_time(m.group(1) + "T000000")
-            log.info("%s: sensing date %s taken from the band descriptions (time of day unknown: 00:00 UTC)",
-                     path, m.group(1))
-    scale, offset, nodata = _conversion(meta, info.baseline, dn_scale, dn_offset)
+            info.time_guessed = True
+            info.time_note = (f"{path.name}: sensing date {m.group(1)} taken from the band descriptions (no time of "
+                              "day there: midnight UTC assumed); set satellite.sensing_time if it is wrong")
     for i, lab in enumerate(labels, start=1):
         if lab and re.fullmatch(r"scl", str(lab).strip(), re.IGNORECASE):
             scl = BandRef(str(path), i, 1.0, 0.0, None)
@@ -374,6 +390,9 @@ def _open_multiband(path: Path, *, band_names: list[str] | None, dn_scale: float
             continue
         if name in bands:
             raise InputDataError(f"{path}: bands {bands[name].index} and {i} are both {name}")
+        # each layer on its own: a file may mix 8-bit true colour, DNs and reflectance
+        scale, offset, nodata = _conversion({**meta, "sample_max": meta["sample_max_by_band"][i - 1]},
+                                            info.baseline, dn_scale, dn_offset)
         bands[name] = BandRef(str(path), i, scale, offset, nodata)
     if not bands:
         raise InputDataError(
@@ -384,7 +403,42 @@ def _open_multiband(path: Path, *, band_names: list[str] | None, dn_scale: float
 
 # ---- STAC -----------------------------------------------------------------------------------
 
-def _open_stac(path: Path, *, item_id: str | None) -> SceneSource:
+def _stac_band_fields(asset: Any) -> dict[str, Any]:
+    """The band name and the value conversion of a single-band STAC asset, from STAC 1.1
+    ``bands`` (``raster:scale``, ``raster:offset``, ``nodata``, ``eo:common_name``), asset-level
+    fields, or the STAC 1.0 ``eo:bands`` / ``raster:bands`` arrays."""
+    x = asset.extra_fields
+    b11 = (x.get("bands") or [{}])[0]
+    rb = (x.get("raster:bands") or [{}])[0]
+    eo = (x.get("eo:bands") or [{}])[0]
+    out: dict[str, Any] = {"names": [b11.get("name"), b11.get("eo:common_name"), eo.get("name"),
+                                     eo.get("common_name")]}
+    for key, legacy in (("raster:scale", "scale"), ("raster:offset", "offset"), ("nodata", "nodata")):
+        for where in (b11, x, rb):
+            k = key if where is not rb else legacy
+            if k in where:
+                out[legacy] = where[k]
+                break
+    return out
+
+
+def _stac_conversion(fields: dict[str, Any], baseline: str, dn_scale: float | None,
+                     dn_offset: float | None) -> tuple[float, float, bool]:
+    """(scale, offset, offset known) of a STAC band: the user's override, else the asset's
+    scale/offset, else quantification 10000 with the offset of the processing baseline."""
+    if dn_scale is not None or dn_offset is not None:
+        scale = float(dn_scale) if dn_scale is not None else 10000.0
+        return scale, float(dn_offset) if dn_offset is not None else default_offset(baseline), True
+    if "scale" in fields:
+        # STAC: reflectance = value * scale + offset  ->  (value + offset/scale) / (1/scale)
+        s = float(fields["scale"])
+        o = float(fields.get("offset", 0.0))
+        return 1.0 / s, o / s, True
+    return 10000.0, default_offset(baseline), bool(baseline)
+
+
+def _open_stac(path: Path, *, item_id: str | None, dn_scale: float | None = None,
+               dn_offset: float | None = None) -> SceneSource:
     import pystac
 
     try:
@@ -424,6 +478,7 @@ def _open_stac(path: Path, *, item_id: str | None) -> SceneSource:
         info.level = info.level or named.level
     bands: dict[str, BandRef] = {}
     scl: BandRef | None = None
+    unknown_offset: list[str] = []
     for key, asset in item.assets.items():
         href = asset.get_absolute_href() or asset.href
         if not href.lower().split("?")[0].endswith(_RASTER_EXT):
@@ -431,23 +486,25 @@ def _open_stac(path: Path, *, item_id: str | None) -> SceneSource:
         if key.lower() in ("scl",):
             scl = BandRef(href, 1, 1.0, 0.0, None)
             continue
+        fields = _stac_band_fields(asset)
         name = canonical_band(key)
-        if name is None:
-            eo = asset.extra_fields.get("eo:bands") or []
-            name = canonical_band(eo[0].get("name", "")) if eo else None
+        for cand in fields["names"]:
+            name = name or (canonical_band(str(cand)) if cand else None)
         if name is None or key.lower().endswith(("-jp2", "_jp2")) and name in bands:
             continue
-        rb = (asset.extra_fields.get("raster:bands") or [{}])[0]
-        if "scale" in rb:
-            # STAC: reflectance = value * scale + offset  ->  (value + offset/scale) / (1/scale)
-            s = float(rb["scale"])
-            o = float(rb.get("offset", 0.0))
-            scale, offset = 1.0 / s, o / s
-        else:
-            scale, offset = 10000.0, default_offset(info.baseline)
-        nodata = rb.get("nodata", 0.0)
+        scale, offset, known = _stac_conversion(fields, info.baseline, dn_scale, dn_offset)
+        if not known:
+            unknown_offset.append(name)
+        nodata = fields.get("nodata", 0.0)
         bands[name] = BandRef(href, 1, scale, offset, None if nodata is None else float(nodata))
-    return SceneSource(path, "stac", bands, info, scl)
+    src = SceneSource(path, "stac", bands, info, scl)
+    if unknown_offset:
+        src.notes.append(
+            f"{path.name}: item {item.id} gives neither raster:scale/raster:offset nor the processing baseline for "
+            f"{', '.join(sorted(unknown_offset))}: reflectance = DN / 10000 with no offset was assumed. Scenes of "
+            "processing baseline 04.00 or later (from 2022-01-25, and reprocessed archives) need offset -1000: "
+            "set satellite.dn_offset: -1000 for them")
+    return src
 
 
 def _platform_name(p: str) -> str:

@@ -27,6 +27,9 @@ from geofire.stages.contract import Stage, Step
 
 __all__ = ["Config", "ActiveFireConfig", "BurnedAreaConfig", "SmokeConfig", "ValidationConfig", "STAGE"]
 
+#: band_names entries that mark a layer to ignore (besides null)
+SKIP_WORDS = ("skip", "none", "-", "")
+
 AlgorithmName = Literal["sentinel_hub", "hu2021", "liu2021", "murphy2016"]
 BiomeName = Literal["tropical_moist_forest", "tropical_dry_forest", "savanna", "mediterranean",
                     "temperate_conifer_forest", "temperate_broadleaf_forest", "boreal_forest"]
@@ -35,6 +38,8 @@ BiomeName = Literal["tropical_moist_forest", "tropical_dry_forest", "savanna", "
 class ActiveFireConfig(Section):
     """Active-fire detection (see docs/satellite.md for every threshold)."""
 
+    enabled: Bool = Field(True, description="Detect active fire; false: burned area, indices and smoke only "
+                                            "(also what happens, with a notice, when no algorithm's bands are there)")
     algorithms: list[AlgorithmName] = Field(
         default_factory=lambda: list(get_args(AlgorithmName)),
         description="Algorithms to run; those whose bands are missing are skipped with a message naming them")
@@ -53,7 +58,8 @@ class ActiveFireConfig(Section):
     def _check_primary(self) -> ActiveFireConfig:
         if not self.algorithms:
             raise ValueError("active_fire.algorithms is empty; list at least one of "
-                             f"{', '.join(get_args(AlgorithmName))} (or leave it out for all)")
+                             f"{', '.join(get_args(AlgorithmName))} (or leave it out for all), or switch the "
+                             "active fire off with active_fire: {enabled: false}")
         if self.primary != "vote" and self.primary not in self.algorithms:
             raise ValueError(f"active_fire.primary {self.primary!r} is not in active_fire.algorithms "
                              f"{self.algorithms}; add it there or use primary: vote")
@@ -93,8 +99,9 @@ class Config(Section):
                                          "folder of band GeoTIFFs/COGs, multi-band GeoTIFF/ENVI, or STAC item/catalog")
     pre_fire_scene: InputPath | None = Field(None, description="Optional pre-fire scene for dNBR/RdNBR")
     item_id: str | None = Field(None, description="STAC catalog: the item to use (default: the latest)")
-    band_names: list[str] | None = Field(None, description="Names of the bands of a multi-band file, in order "
-                                                           "(overrides band descriptions)")
+    band_names: list[str | None] | None = Field(
+        None, description="Names of the bands of a multi-band file, in order (overrides band descriptions); "
+                          "null or 'skip' for a layer that is not a Sentinel-2 band (e.g. a TCI layer)")
     dn_scale: Float | None = Field(None, gt=0, description="GeoTIFF/ENVI/COG: reflectance = (value + dn_offset)"
                                                            " / dn_scale (default: 10000 for DNs, 1 for reflectance)")
     dn_offset: Float | None = Field(None, description="GeoTIFF/ENVI/COG: DN offset (default: by processing "
@@ -114,16 +121,26 @@ class Config(Section):
 
     @field_validator("bands", "band_names")
     @classmethod
-    def _check_bands(cls, v: list[str] | None, info: ValidationInfo) -> list[str] | None:
+    def _check_bands(cls, v: list[str | None] | None, info: ValidationInfo) -> list[str | None] | None:
         if v is None:
             return v
         from geofire.sentinel2.bands import canonical_band
 
-        if info.field_name == "bands" and any(b.upper() == "SCL" for b in v):
+        if info.field_name == "band_names":
+            v = [None if b is None or str(b).strip().lower() in SKIP_WORDS else b for b in v]
+            if all(b is None for b in v):
+                raise ValueError("band_names skips every layer; name the Sentinel-2 bands (B01..B12, B8A)")
+            named = [b for b in v if b is not None]
+            bad = [b for b in named if canonical_band(b) is None and b.upper() != "SCL"]
+            if bad:
+                raise ValueError(f"not Sentinel-2 band names: {bad} (use B01..B12, B8A, SCL, or null / skip "
+                                 "for a layer to ignore)")
+            return v
+        if any(str(b).upper() == "SCL" for b in v):
             # the stack holds reflectance only; an SCL is always read into s2_masks
             raise ValueError("SCL is not a stack band: the scene classification is read into s2_masks "
                              "automatically; list only reflectance bands (B01..B12, B8A)")
-        bad = [b for b in v if canonical_band(b) is None and b.upper() != "SCL"]
+        bad = [b for b in v if b is not None and canonical_band(b) is None]
         if bad:
             raise ValueError(f"not Sentinel-2 band names: {bad} (use B01..B12, B8A)")
         return v
@@ -154,8 +171,8 @@ STAGE = Stage("satellite", Config, (
          description="Sentinel-2 scene -> band stack + masks on the AOI grid"),
     Step("fire_products", f"{_STEPS}:run_fire_products", section="satellite", needs=(P.S2_STACK,),
          optional=(P.S2_MASKS, P.S2_STACK_PRE), input_files=_fire_inputs, satellite_dependent=True,
-         produces=(P.FIRE_VECTORS, P.FIRE_SUMMARY, P.ACTIVE_FIRE),
-         may_produce=(P.ACTIVE_FIRE_AGREEMENT, P.ACTIVE_FIRE_ALGORITHM, P.BURNED_AREA, P.SMOKE, P.NDVI, P.NBR,
-                      P.NBR2, P.BAIS2, P.DNBR, P.RDNBR, P.DNBR_CLASS, P.FIRE_QUICKLOOK),
+         produces=(P.FIRE_VECTORS, P.FIRE_SUMMARY),
+         may_produce=(P.ACTIVE_FIRE, P.ACTIVE_FIRE_AGREEMENT, P.ACTIVE_FIRE_ALGORITHM, P.BURNED_AREA, P.SMOKE,
+                      P.NDVI, P.NBR, P.NBR2, P.BAIS2, P.DNBR, P.RDNBR, P.DNBR_CLASS, P.FIRE_QUICKLOOK),
          description="active fire, burned area, smoke/plume, fire source, polygons, quicklooks"),
 ))

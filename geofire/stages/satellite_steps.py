@@ -33,6 +33,8 @@ def run_satellite(ctx: StepContext[Config]) -> dict[str, Path]:
         scenes.append(("_pre", cfg.pre_fire_scene, None))
     for suffix, scene, bands in scenes:
         src = _open(scene, cfg)
+        for note in src.notes:
+            ctx.warn(note, kind="input")
         if not suffix:
             ctx.progress(f"reading {src.kind} scene {Path(scene).name} ({', '.join(src.band_names)})")
         stack, masks = ctx.path(f"work/s2_stack{suffix}.tif"), ctx.path(f"work/s2_masks{suffix}.tif")
@@ -60,7 +62,8 @@ def fire_params(cfg: Config, *, synthetic: bool = False) -> FireParams:
     """
     af, ba = cfg.active_fire, cfg.burned_area
     return FireParams(
-        algorithms=list(af.algorithms), primary=af.primary, min_votes=af.min_votes, biome=af.biome,
+        active_fire_enabled=af.enabled, algorithms=list(af.algorithms), primary=af.primary,
+        min_votes=af.min_votes, biome=af.biome,
         nir_band=af.nir_band, saturation=af.saturation_reflectance, burned_method=ba.method,
         burned_threshold=ba.threshold, mmu_m2=ba.min_mapping_unit_m2, smoke_enabled=cfg.smoke.enabled,
         plume_attach_m=cfg.smoke.plume_attach_m, cluster_gap_px=cfg.cluster_gap_px,
@@ -75,6 +78,10 @@ def run_fire_products(ctx: StepContext[Config]) -> dict[str, Path]:
                                 fire_params(cfg, synthetic=ctx.synthetic),
                                 pre_stack_path=ctx.inputs.get(P.S2_STACK_PRE),
                                 quicklook_dir=ctx.run_dir / "quicklooks", progress=ctx.progress)
+    for product, why in res.skipped.items():
+        if why.startswith("switched off"):
+            continue  # the user asked for it: nothing to warn about
+        ctx.warn(f"{product.replace('_', ' ')} not computed: {why}", kind="skipped")
     if cfg.validation is not None:
         res.summary["validation"] = score_against_reference(
             res.rasters[cfg.validation.product], cfg.validation.reference, product=cfg.validation.product)
