@@ -50,10 +50,22 @@ __all__ = ["BurnedArea", "BurnBlock", "BurnFit", "burned_area", "classify", "cle
 
 log = logging.getLogger(__name__)
 
-#: method -> (threshold, burned side "ge" or "lt")
-THRESHOLDS: dict[str, tuple[float, str]] = {"dnbr": (0.10, "ge"), "nbr2": (0.0, "lt"), "nbr": (0.10, "lt")}
+#: method -> (literature threshold, burned side "ge" or "lt"); ``adaptive`` falls back to the
+#: literature break of its index (:data:`POST_BREAKS`) when the scene has no burned mode
+THRESHOLDS: dict[str, tuple[float, str]] = {"dnbr": (0.10, "ge"), "nbr2": (0.0, "lt"), "nbr": (0.10, "lt"),
+                                            "adaptive": (0.0, "lt")}
 #: the methods ``choose_method`` accepts besides ``auto``
 METHODS = tuple(THRESHOLDS)
+#: the methods that difference a pre-fire scene (the pipeline reads the pre-fire stack for them)
+CHANGE_METHODS = ("dnbr",)
+#: post-fire index -> literature break (burned below): NBR 0.10 (Key & Benson 2006), NBR2 0
+#: (Trigg & Flasse 2001). A fitted burned mode must lie below it to be believed.
+POST_BREAKS: dict[str, float] = {"nbr2": 0.0, "nbr": 0.10}
+#: smallest Kaufman & Remer (1994) separability M = |mu_u - mu_b| / (sd_u + sd_b) of an
+#: accepted burned / unburned mixture (their "good separation" bound)
+MIN_SEPARABILITY = 1.0
+#: smallest burned share of the fit sample (and at least 50 pixels) for a burned mode
+MIN_BURNED_SHARE = 0.002
 
 UNBURNED, BURNED, UNOBSERVED = 0, 1, 255
 

@@ -227,6 +227,8 @@ class _Plan:
     smoke_ok: bool
     #: product -> why it is not made (said to the user)
     skipped_products: dict[str, str] = field(default_factory=dict)
+    #: the burned-area rule fitted on a decimated read of the whole scene
+    burn_fit: burned.BurnFit | None = None
 
 
 @dataclass
@@ -238,6 +240,7 @@ class _Accumulators:
     smoke_mask: np.ndarray | None
     burn_raw: np.ndarray | None
     burn_idx_valid: np.ndarray | None
+    burn_conf: np.ndarray | None  # uint8: confidence x 254
     alg_pixels: dict[str, int]
     b12_sample: list[np.ndarray] = field(default_factory=list)
     fire_b12: dict[tuple[int, int], float] = field(default_factory=dict)
@@ -250,12 +253,14 @@ class _Accumulators:
                    smoke_mask=np.zeros(shape, dtype=bool) if plan.smoke_ok else None,
                    burn_raw=np.zeros(shape, dtype=bool) if plan.method else None,
                    burn_idx_valid=np.zeros(shape, dtype=bool) if plan.method else None,
+                   burn_conf=np.zeros(shape, dtype="uint8") if plan.method else None,
                    alg_pixels=dict.fromkeys(plan.runnable, 0))
 
     def release_fire_masks(self) -> None:
-        """Free the fire and smoke masks once the fire vectors are made (before the burned area)."""
+        """Free the fire count and smoke masks once the fire vectors are made (the primary mask
+        stays: it seeds the burned area)."""
         self.smoke_mask = None
-        self.fire_count = self.primary_mask = np.zeros((0, 0), dtype=bool)
+        self.fire_count = np.zeros((0, 0), dtype="uint8")
 
 
 def _check_params(params: FireParams) -> None:
@@ -298,11 +303,9 @@ def _runnable_algorithms(params: FireParams, present: set[str]
 def _burned_method(params: FireParams, present: set[str], pre_ds: Any, pre_present: set[str], grid: GeoGrid,
                    pre_stack_path: Path | None) -> tuple[str | None, str | None]:
     """The burned-area method the bands allow, or (None, why it is skipped)."""
-    marker = np.zeros((1, 1), "float32")  # choose_method only looks at which bands exist
     try:
-        method = burned.choose_method(dict.fromkeys(present, marker),
-                                      dict.fromkeys(pre_present, marker) if pre_ds else None,
-                                      params.burned_method, params.nir_band)
+        method = burned.choose_method(present, pre_present if pre_ds else None, params.burned_method,
+                                      params.nir_band)
     except MissingBandsError as exc:
         return None, str(exc)
     if method == "dnbr" and pre_ds is not None:
@@ -441,10 +444,14 @@ def _process_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers:
         _dnbr_block(plan, params, writers, bands_c, pre_c, unobs, core)
     # --- burned area (raw threshold; cleaned globally later)
     if plan.method is not None and acc.burn_raw is not None and acc.burn_idx_valid is not None:
-        ba = _burned_block(plan, params, plan.method, bands_c, pre_c, unobs)
-        acc.burn_raw[core.toslices()] = ba.codes == burned.BURNED
-        acc.burn_idx_valid[core.toslices()] = ba.codes != burned.UNOBSERVED
-        acc.burn_thr = ba.threshold
+        assert plan.burn_fit is not None and acc.burn_conf is not None
+        blk = burned.classify(bands_c, pre=pre_c if plan.method in burned.CHANGE_METHODS else None,
+                              unobserved=unobs, method=plan.method, fit=plan.burn_fit,
+                              threshold=params.burned_threshold, nir=params.nir_band)
+        sl = core.toslices()
+        acc.burn_raw[sl] = blk.raw
+        acc.burn_idx_valid[sl] = blk.valid
+        acc.burn_conf[sl] = np.round(blk.confidence * 254).astype("uint8")
 
 
 def _active_fire_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter],
@@ -494,12 +501,30 @@ def _dnbr_block(plan: _Plan, params: FireParams, writers: dict[str, BlockWriter]
     writers["dnbr_class"].write(indices.dnbr_classes(d), core, band=1)
 
 
-def _burned_block(plan: _Plan, params: FireParams, method: str, bands_c: dict[str, np.ndarray],
-                  pre_c: dict[str, np.ndarray] | None, unobs: np.ndarray) -> burned.BurnedArea:
-    """The raw burned-area threshold of one block (no minimum mapping unit yet)."""
-    return burned.burned_area(bands_c, pre=pre_c if method == "dnbr" else None, unobserved=unobs, method=method,
-                              threshold=params.burned_threshold, mmu_m2=0.0,
-                              pixel_area_m2=plan.grid.res[0] * plan.grid.res[1], nir=params.nir_band)
+def _fit_burned(stack_path: Path, masks_path: Path | None, plan: _Plan, params: FireParams) -> burned.BurnFit:
+    """The burned-area rule fitted on a decimated read of the whole scene (<= ~4 Mpx), so a
+    scene-wide statistic needs no second pass over the blocks."""
+    assert plan.method is not None
+    step = max(1, int(math.ceil(math.sqrt(plan.grid.width * plan.grid.height / 4e6))))
+    h, w = math.ceil(plan.grid.height / step), math.ceil(plan.grid.width / step)
+
+    def read(path: Path) -> dict[str, np.ndarray]:
+        with open_raster(path) as ds:
+            return {n: ds.read(i, out_shape=(h, w)).astype("float32") for n, i in _band_indices(ds).items()}
+
+    bands = read(stack_path)
+    pre = read(Path(plan.pre_ds.name)) if plan.pre_ds is not None and plan.method in burned.CHANGE_METHODS else None
+    unobs = np.zeros((h, w), dtype=bool)
+    for v in bands.values():
+        unobs |= ~np.isfinite(v)
+    if masks_path is not None and Path(masks_path).exists():
+        with open_raster(masks_path) as mds:
+            unobs |= np.isin(mds.read(1, out_shape=(h, w)), (MASK_CLOUD, MASK_SHADOW, MASK_NODATA))
+    if plan.smoke_ok:
+        unobs |= smoke.smoke_mask(bands)
+    sample = burned.sample_for_fit(bands, pre=pre, unobserved=unobs, method=plan.method, max_pixels=200_000,
+                                   nir=params.nir_band)
+    return burned.fit([sample], plan.method)
 
 
 def _write_agreement(out_dir: Path, plan: _Plan, params: FireParams, fire_count: np.ndarray) -> Path:
@@ -536,24 +561,28 @@ def _burned_area(out_dir: Path, plan: _Plan, params: FireParams, acc: _Accumulat
     if method is None or acc.burn_raw is None or acc.burn_idx_valid is None:
         vecs["burned_area"] = mask_to_polygons(np.zeros((1, 1), bool), grid, observed_at=t_obs, algorithm="none")
         return None
+    assert plan.burn_fit is not None and acc.burn_conf is not None
     min_px = max(1, int(round(params.mmu_m2 / (grid.res[0] * grid.res[1]))))
-    valid = acc.burn_idx_valid
-    cleaned = burned.clean_mask(acc.burn_raw, min_px, valid=valid)
+    seeds = acc.primary_mask if acc.primary_mask.shape == grid.shape else None
+    ba_codes = burned.finalize(acc.burn_raw, acc.burn_idx_valid, min_pixels=min_px, seeds=seeds)
     acc.burn_raw = acc.burn_idx_valid = None
-    ba_codes = np.full(grid.shape, burned.UNOBSERVED, dtype="uint8")
-    ba_codes[valid] = burned.UNBURNED
-    ba_codes[cleaned & valid] = burned.BURNED
-    del cleaned, valid
+    acc.primary_mask = np.zeros((0, 0), dtype=bool)
+    thr = plan.burn_fit.threshold if params.burned_threshold is None else float(params.burned_threshold)
+    acc.burn_thr = thr
     # 255 (cloud/smoke: unobserved) is nodata for GIS: neither burned nor unburned
     with BlockWriter(out_dir / "burned_area.tif", grid, dtype="uint8", nodata=255,
                      descriptions=[f"burned area ({method}); 0 unburned 1 burned 255 unobserved"],
-                     tags={"METHOD": method, "THRESHOLD": acc.burn_thr, "MMU_M2": params.mmu_m2,
+                     tags={"METHOD": method, "THRESHOLD": thr, "MMU_M2": params.mmu_m2,
                            "SENSING_TIME": plan.observed_at or ""}, overview_resampling="nearest") as bw:
         for core, _, _ in iter_blocks(grid, params.block):
             bw.write(ba_codes[core.toslices()], core, band=1)
     rasters["burned_area"] = out_dir / "burned_area.tif"
+    # per-polygon confidence: the mean per-pixel score of "burned" (0.5 at the threshold)
+    conf: Any = _Agreement(acc.burn_conf, 254)  # sliced like an array, never expanded whole
     vecs["burned_area"] = mask_to_polygons(ba_codes == burned.BURNED, grid, observed_at=t_obs,
-                                           algorithm=f"burned_{method}", min_area_m2=params.min_polygon_area_m2)
+                                           algorithm=f"burned_{method}", confidence=conf,
+                                           min_area_m2=params.min_polygon_area_m2)
+    acc.burn_conf = None
     return ba_codes
 
 
@@ -582,7 +611,8 @@ def _summary(plan: _Plan, params: FireParams, acc: _Accumulators, clusters: list
         "fire_clusters": [{"rank": c.id, "x": c.x, "y": c.y, "n_pixels": c.n_pixels, "area_m2": c.area_m2,
                            "peak_b12": round(c.peak_b12, 4), "intensity": round(c.intensity, 3),
                            "confidence": round(c.confidence, 3)} for c in clusters[:20]],
-        "burned_area": ({"method": plan.method, "threshold": acc.burn_thr, "mmu_m2": params.mmu_m2,
+        "burned_area": ({**(plan.burn_fit.describe() if plan.burn_fit else {}),
+                         "method": plan.method, "threshold": acc.burn_thr, "mmu_m2": params.mmu_m2,
                          "area_ha": round(float((ba_codes == 1).sum()) * pa / 1e4, 3),
                          "unobserved_ha": round(float((ba_codes == 255).sum()) * pa / 1e4, 3)}
                         if ba_codes is not None else None),
@@ -599,6 +629,8 @@ def _compute(stack_path: Path, masks_path: Path | None, out_dir: Path, params: F
     out_dir = Path(out_dir)
     plan = _plan(stack_path, params, pre_stack_path)
     try:
+        if plan.method is not None:
+            plan.burn_fit = _fit_burned(stack_path, masks_path, plan, params)
         acc = _Accumulators.allocate(plan)
         writers, rasters = _open_writers(plan, params, out_dir)
         _write_blocks(stack_path, masks_path, plan, params, acc, writers, progress)
