@@ -31,7 +31,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
@@ -63,6 +63,9 @@ ALL_STEPS: list[Step] = list(_STAGE_STEPS)
 #: Top-level fields every step depends on.
 _SHARED_FIELDS = ("name", "synthetic", "aoi", "crs", "reference_time", "resolution_m", "margin_m")
 
+#: Files of the run itself, never of one step (a reused step must not bring the old run's).
+_RUN_FILES = frozenset({"manifest.json", "run.log"})
+
 ProgressFn = Callable[[str, str, str], None]  # (event, step, message); event: start|message|done
 
 
@@ -77,6 +80,9 @@ class StepRecord:
     used_inputs: list[str] = field(default_factory=list)  # upstream logical names the step read
     output_fingerprints: dict[str, str] = field(default_factory=dict)  # content hashes when written
     notices: list[dict[str, str]] = field(default_factory=list)  # partial results: {kind, message}
+    # every other file the step wrote (quicklook frames, style sidecars) -> content hash, so a
+    # reused step brings them too and a cached run folder is as complete as a fresh one
+    files: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -566,6 +572,7 @@ def run_workflow(
                     if record.status == "ran":
                         record.used_inputs = sorted(set(needs) | set(record.used_inputs))
                         record.output_fingerprints = {k: fps.path(run_dir / v) for k, v in record.outputs.items()}
+                        record.files = {rel: fps.file(run_dir / rel) for rel in record.files}
                     record.cache_key = key_for(record.used_inputs)
                 else:
                     notify("start", step.name, "unchanged: reusing previous outputs")
@@ -616,19 +623,20 @@ def _try_reuse(step: Step, key: str, used: list[str], prev_dir: Path | None, old
         return None
     outputs: dict[str, str] = old.get("outputs", {})
     recorded: dict[str, str] = old.get("output_fingerprints", {})
-    for name, rel in outputs.items():
+    files: dict[str, str] = old.get("files", {})
+    for rel, want in [*((rel, recorded.get(name)) for name, rel in outputs.items()), *files.items()]:
         src = prev_dir / rel
         if not src.exists():
             return None
-        if recorded.get(name) != fps.path(src):
+        if want != fps.path(src):
             log.warning("%s: %s changed after step %s wrote it; rerunning the step", prev_dir.name, rel, step.name)
             return None
     t0 = time.perf_counter()
-    for rel in sorted(set(outputs.values())):
+    for rel in sorted({*outputs.values(), *files}):
         _copy_output(prev_dir / rel, run_dir / rel)
     return StepRecord(step.name, "skipped", round(time.perf_counter() - t0, 3), dict(outputs), key,
                       f"unchanged since run {prev_dir.name}", used_inputs=sorted(set(used)),
-                      output_fingerprints=dict(recorded), notices=list(old.get("notices", [])))
+                      output_fingerprints=dict(recorded), notices=list(old.get("notices", [])), files=dict(files))
 
 
 class _TrackingInputs(dict[str, Path]):
@@ -682,6 +690,7 @@ def _run_step(step: Step, wf: Workflow, aoi: Any, run_dir: Path, produced: dict[
     inputs = _TrackingInputs(produced)
     ctx = StepContext(config=step.config_of(wf), settings=RunSettings.of(wf), aoi=aoi, run_dir=run_dir,
                       inputs=inputs, progress=lambda msg: notify("message", step.name, msg))
+    before = _file_stamps(run_dir)
     t0 = time.perf_counter()
     try:
         out = step.func(ctx)
@@ -706,7 +715,29 @@ def _run_step(step: Step, wf: Workflow, aoi: Any, run_dir: Path, produced: dict[
             raise RuntimeError(f"step {step.name} reported output {name} = {p}, but it was not written")
     return StepRecord(step.name, "ran", round(time.perf_counter() - t0, 3), rel, "",
                       used_inputs=sorted(inputs.used),
-                      notices=[{"kind": n.kind, "message": n.message} for n in ctx.notices])
+                      notices=[{"kind": n.kind, "message": n.message} for n in ctx.notices],
+                      files=dict.fromkeys(_written_besides(run_dir, before, rel.values()), ""))
+
+
+def _file_stamps(run_dir: Path) -> dict[str, tuple[int, int, int]]:
+    """Size, mtime and inode of every file in the run folder (the run's own manifest and log
+    aside), by path relative to it."""
+    stamps = {}
+    for p in run_dir.rglob("*"):
+        rel = p.relative_to(run_dir).as_posix()
+        if p.is_file() and not p.is_symlink() and rel not in _RUN_FILES:
+            st = p.stat()
+            stamps[rel] = (st.st_size, st.st_mtime_ns, st.st_ino)
+    return stamps
+
+
+def _written_besides(run_dir: Path, before: dict[str, tuple[int, int, int]], outputs: Iterable[str]) -> list[str]:
+    """The files a step created or rewrote in the run folder other than its declared outputs
+    (and the files inside output folders)."""
+    declared = set(outputs)
+    return sorted(rel for rel, stamp in _file_stamps(run_dir).items()
+                  if before.get(rel) != stamp and rel not in declared
+                  and not any(rel.startswith(f"{d}/") for d in declared))
 
 
 def _check_declared(step: Step, wf: Workflow, out: dict[str, Path]) -> None:
