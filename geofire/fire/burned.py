@@ -11,19 +11,42 @@ Block-wise use (a scene-wide statistic is fitted from a decimated sample first):
 
 Methods (``method``):
 
-* ``dnbr`` (needs a pre-fire scene with NIR + B12): burned where dNBR >= 0.10, the lower
-  bound of the "low severity" class of Key & Benson (2006, FIREMON Landscape Assessment);
-* ``nbr2`` (post-fire only, needs B11 + B12): burned where NBR2 = (B11 - B12)/(B11 + B12)
-  < 0, i.e. the 2.2 um reflectance exceeds the 1.6 um reflectance. Green and senescent
-  vegetation and most soils reflect more at 1.6 than at 2.2 um (liquid water and
-  cellulose/lignin absorb more strongly near 2.1-2.2 um), while charred surfaces raise the
-  long-SWIR relative to the short-SWIR (Trigg & Flasse 2001, IJRS 22:2641, the basis of
-  MIRBI); zero is the index's natural break, no scene-tuned constant;
-* ``nbr`` (post-fire only, needs NIR + B12): burned where NBR < 0.10 -- the same break
-  applied to the post-fire NBR, which for unburned vegetation is typically > 0.3
-  (Key & Benson 2006); used only when B11 is missing.
+* ``dnbr`` (a pre-fire scene with NIR + B12; change + post-fire confirmation): burned where
+  dNBR >= 0.10, the lower bound of the "low severity" class of Key & Benson (2006, FIREMON
+  Landscape Assessment), **and** the post-fire NBR is below the larger of 0.10 and the
+  post-fire scene's own ``adaptive`` NBR threshold. The confirmation keeps harvests, haze
+  and phenology (NBR falls, but the pixel does not look burned) out: on the five real
+  Slovenia dates as 20 pre/post pairs plain dNBR >= 0.10 maps up to 7644 px burned, the
+  confirmed rule none. Pre-fire snow, cloud, shadow and no data are unobserved too.
+* ``adaptive`` (post-fire only, B11 + B12 and/or NIR + B12): a scene-adaptive threshold on
+  the AOI's own histogram. For each post-fire index present (NBR2 = (B11 - B12)/(B11 + B12),
+  NBR = (NIR - B12)/(NIR + B12)) a two-component Gaussian mixture is fitted by EM
+  (Dempster et al. 1977) from Otsu's (1979) split of a decimated sample of observed,
+  burnable pixels (guards applied). It is taken as a burned / unburned split only when
+  (1) the separability M = |mu_u - mu_b| / (sd_u + sd_b) >= 1 (Kaufman & Remer 1994, IEEE
+  TGRS 32:672; the index-selection statistic of Pereira 1999, IEEE TGRS 37:217, and
+  Filipponi 2019, Remote Sens. 11:622), (2) the burned component's mean lies below the
+  index's literature break (NBR2 < 0, NBR < 0.10), and (3) it holds >= 0.2 % of the sample.
+  The most separable accepted index is used and the threshold is where the two posteriors
+  cross (the Bayes boundary). The per-pixel confidence is a logistic of the index, 0.5 at
+  the threshold, 0.95 at the burned mean, 0.05 at the unburned mean. No accepted split
+  (no burn in the AOI, or one too small to form a mode): the literature break (NBR2 < 0,
+  else NBR < 0.10). Why: a fixed post-fire break holds only where unburned land is far
+  from it -- NBR < 0.10 calls dry grass, chaparral and oak land (post-fire NBR -0.1..0.2)
+  burned; NBR2 < 0 misses the low-severity rim of boreal burns -- while the burn itself
+  forms its own mode in a fire's AOI. Considered and not chosen: BAIS2 (Filipponi 2018;
+  needs B04, B06, B07, B8A), MIRBI (Trigg & Flasse 2001) and BAIM (Martin et al. 2006)
+  have no scene-independent break (:mod:`geofire.fire.indices` computes them); region growing from active-fire seeds is
+  available through ``finalize(seeds=...)`` (a seeded patch is kept below the MMU).
+* ``nbr2`` (B11 + B12): NBR2 < 0 (the 2.2 um reflectance exceeds the 1.6 um reflectance:
+  vegetation and most soils reflect more at 1.6 um, charred surfaces raise the long SWIR,
+  Trigg & Flasse 2001, IJRS 22:2641); a fixed literature rule.
+* ``nbr`` (NIR + B12): NBR < 0.10 (Key & Benson 2006); a fixed literature rule.
 
-``auto`` picks ``dnbr`` with a pre-fire scene, else ``nbr2``, else ``nbr``.
+Every method applies the guards of :mod:`geofire.fire.guards` (snow, cloud, shadow and no
+data unobserved; water and bright bare ground not burnable).
+
+``auto`` picks ``dnbr`` with a pre-fire scene, else ``adaptive``.
 
 Cleaning: connected burned patches smaller than the minimum mapping unit (MMU, default
 1 ha) are removed and unburned holes smaller than the MMU are filled (8-connectivity).
@@ -36,14 +59,14 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Collection, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 from scipy import ndimage
 
 from geofire.errors import ConfigError, MissingBandsError
-from geofire.fire import indices
+from geofire.fire import guards, indices
 
 __all__ = ["BurnedArea", "BurnBlock", "BurnFit", "burned_area", "classify", "clean_mask", "choose_method", "finalize",
            "fit", "sample_for_fit", "THRESHOLDS", "METHODS"]
@@ -89,16 +112,21 @@ class BurnFit:
     method : str
         The method (:data:`METHODS`).
     threshold : float
-        Index threshold (index units).
+        Threshold of the rule's index (index units).
     side : str
         ``"ge"``: burned where index >= threshold; ``"lt"``: burned where index < threshold.
     source : str
-        Where the threshold comes from: ``literature`` or ``scene`` (fitted on the sample).
+        ``literature`` (a published constant) or ``scene`` (fitted on the scene's own sample).
     n_samples : int
         Valid pixels in the sample.
-    scale : float
-        Index units from the threshold to a confidence of 0.5 beyond 0.5 (confidence is
-        0.5 at the threshold, 1 at ``scale`` beyond it, 0 at ``scale`` before it).
+    index : str
+        The index the rule thresholds: ``dnbr``, ``nbr2`` or ``nbr``.
+    burned_width, unburned_width : float
+        Index units from the threshold to a confidence of 0.95 (burned side) and 0.05
+        (unburned side); a logistic in between.
+    confirm_threshold : float or None
+        Change methods: the post-fire NBR must also be below this (the spectral
+        confirmation); None: no confirmation.
     stats : tuple of (str, float)
         Further fitted statistics, reported by :meth:`describe`.
     """
@@ -108,14 +136,20 @@ class BurnFit:
     side: str
     source: str = "literature"
     n_samples: int = 0
-    scale: float = 0.2
+    index: str = ""
+    burned_width: float = 0.1
+    unburned_width: float = 0.1
+    confirm_threshold: float | None = None
     stats: tuple[tuple[str, float], ...] = ()
 
     def describe(self) -> dict[str, Any]:
         """The fit as plain JSON-ready values (for the run summary)."""
-        out: dict[str, Any] = {"method": self.method, "threshold": round(float(self.threshold), 4),
+        out: dict[str, Any] = {"method": self.method, "index": self.index or self.method,
+                               "threshold": round(float(self.threshold), 4),
                                "burned_if": ">=" if self.side == "ge" else "<", "threshold_source": self.source,
                                "n_samples": int(self.n_samples)}
+        if self.confirm_threshold is not None:
+            out["confirm_post_nbr_below"] = round(float(self.confirm_threshold), 4)
         out.update({k: round(float(v), 4) for k, v in self.stats})
         return out
 
@@ -127,24 +161,35 @@ class BurnBlock:
     Parameters
     ----------
     raw : ndarray of bool
-        Burned candidates (observed pixels only).
+        Burned candidates (observed, burnable pixels only).
     valid : ndarray of bool
-        Observed pixels (index finite, not unobserved, not under a guard that hides the ground).
+        Observed pixels (index finite, not unobserved, not under a guard that hides the
+        ground: snow, cloud, shadow, no data).
     index : ndarray of float32
-        The method's index.
+        The rule's index.
     confidence : ndarray of float32
-        0..1 score of "burned" (0.5 at the threshold); 0 where not valid.
+        0..1 score of "burned" (0.5 at the threshold); 0 where not valid or not burnable.
+    excluded : dict of str to ndarray of bool
+        The guards' masks (:func:`geofire.fire.guards.exclusions`) of this block.
     """
 
     raw: np.ndarray
     valid: np.ndarray
     index: np.ndarray
     confidence: np.ndarray
+    excluded: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _has_nir(present: Collection[str], nir: str) -> bool:
+    return any(b in present for b in (nir, "B8A", "B08"))
 
 
 def choose_method(present: Collection[str], pre_present: Collection[str] | None, method: str = "auto",
                   nir: str = "B8A") -> str:
     """The burned-area method for the bands present.
+
+    ``auto``: ``dnbr`` when both scenes have NIR + B12, else ``adaptive`` (post-fire only,
+    B11 + B12 or NIR + B12).
 
     Parameters
     ----------
@@ -167,45 +212,71 @@ def choose_method(present: Collection[str], pre_present: Collection[str] | None,
     ConfigError
         ``method`` is unknown.
     MissingBandsError
-        ``auto`` and no method can run on these bands.
+        No method can run on these bands (``auto``), or the chosen one cannot.
     """
-    if method != "auto":
-        if method not in THRESHOLDS:
-            raise ConfigError(f"burned_area.method {method!r}: choose auto, {', '.join(THRESHOLDS)}")
-        return method
-    has_nir = any(b in present for b in (nir, "B8A", "B08"))
-    if pre_present is not None and has_nir and "B12" in present and \
-            any(b in pre_present for b in (nir, "B8A", "B08")) and "B12" in pre_present:
-        return "dnbr"
-    if "B11" in present and "B12" in present:
-        return "nbr2"
-    if has_nir and "B12" in present:
-        return "nbr"
-    raise MissingBandsError(["B11", "B12"], list(present), "burned area (NBR2; or NIR + B12 for NBR)")
+    if method != "auto" and method not in THRESHOLDS:
+        raise ConfigError(f"burned_area.method {method!r}: choose auto, {', '.join(THRESHOLDS)}")
+    post_ok = {"nbr2": "B11" in present and "B12" in present, "nbr": _has_nir(present, nir) and "B12" in present}
+    post_ok["adaptive"] = post_ok["nbr2"] or post_ok["nbr"]
+    post_ok["dnbr"] = (post_ok["nbr"] and pre_present is not None and _has_nir(pre_present, nir)
+                       and "B12" in pre_present)
+    if method == "auto":
+        method = "dnbr" if post_ok["dnbr"] else "adaptive"
+    if not post_ok[method]:
+        need = {"nbr2": ["B11", "B12"], "nbr": [nir, "B12"], "adaptive": ["B12", "B11 or " + nir],
+                "dnbr": [nir, "B12"]}[method]
+        what = "the pre-fire scene too" if method == "dnbr" and post_ok["nbr"] else ""
+        raise MissingBandsError(need, list(present),
+                                f"burned area ({method}{'; ' + what if what else ''}; "
+                                "B11 + B12 or NIR + B12 for a post-fire method)")
+    return method
 
 
-def _index(bands: Mapping[str, np.ndarray], pre: Mapping[str, np.ndarray] | None, method: str,
-           nir: str) -> np.ndarray:
+def _post_features(bands: Mapping[str, np.ndarray], nir: str) -> dict[str, np.ndarray]:
+    """The post-fire indices the bands allow: ``nbr2`` (B11 + B12), ``nbr`` (NIR + B12)."""
+    out: dict[str, np.ndarray] = {}
+    if "B11" in bands and "B12" in bands:
+        out["nbr2"] = indices.nbr2(bands)
+    if _has_nir(bands, nir) and "B12" in bands:
+        out["nbr"] = indices.nbr(bands, nir)
+    return out
+
+
+def _masks(bands: Mapping[str, np.ndarray], pre: Mapping[str, np.ndarray] | None, shape: tuple[int, ...],
+           unobserved: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """(hidden, not burnable, guard masks) of the post scene and, for a change, the pre scene."""
+    excl = guards.exclusions(bands)
+    hidden, unburnable = guards.split(excl, shape)
+    if pre is not None:
+        pre_excl = guards.exclusions(pre)
+        pre_hidden, _ = guards.split(pre_excl, shape)
+        hidden |= pre_hidden
+        excl.update({f"pre_{k}": v for k, v in pre_excl.items() if k in guards.HIDES_GROUND})
+    if unobserved is not None:
+        hidden |= unobserved
+    return hidden, unburnable & ~hidden, excl
+
+
+def _features(bands: Mapping[str, np.ndarray], pre: Mapping[str, np.ndarray] | None, method: str,
+              nir: str) -> dict[str, np.ndarray]:
+    feats = _post_features(bands, nir)
     if method == "dnbr":
         if pre is None:
             raise ConfigError("burned_area.method dnbr needs a pre-fire scene")
-        return indices.dnbr(indices.nbr(pre, nir), indices.nbr(bands, nir))
-    if method == "nbr2":
-        return indices.nbr2(bands)
-    return indices.nbr(bands, nir)
+        feats["dnbr"] = indices.dnbr(indices.nbr(pre, nir), feats["nbr"])
+    elif method in ("nbr", "nbr2"):
+        feats = {method: feats[method]} if method in feats else {method: _index_or_raise(bands, method, nir)}
+    return feats
 
 
-def _valid(idx: np.ndarray, unobserved: np.ndarray | None) -> np.ndarray:
-    valid = np.isfinite(idx)
-    if unobserved is not None:
-        valid &= ~unobserved
-    return valid
+def _index_or_raise(bands: Mapping[str, np.ndarray], method: str, nir: str) -> np.ndarray:
+    return indices.nbr2(bands) if method == "nbr2" else indices.nbr(bands, nir)
 
 
 def sample_for_fit(bands: Mapping[str, np.ndarray], *, pre: Mapping[str, np.ndarray] | None = None,
                    unobserved: np.ndarray | None = None, method: str, max_pixels: int = 20000,
                    nir: str = "B8A") -> dict[str, np.ndarray]:
-    """A regular decimated sample of one block's observed pixels, for :func:`fit`.
+    """A regular decimated sample of one block's observed, burnable pixels, for :func:`fit`.
 
     Parameters
     ----------
@@ -225,18 +296,127 @@ def sample_for_fit(bands: Mapping[str, np.ndarray], *, pre: Mapping[str, np.ndar
     Returns
     -------
     dict of str to ndarray
-        1-D float32 arrays of equal length: ``index`` (the method's index) and any other
-        feature the method's fit uses.
+        1-D float32 arrays of equal length, one per index the method's fit uses
+        (``nbr2``, ``nbr``, ``dnbr``), over pixels where all of them are finite.
     """
-    idx = _index(bands, pre, method, nir)
-    valid = _valid(idx, unobserved)
-    step = max(1, int(math.ceil(math.sqrt(idx.size / max(1, max_pixels)))))
-    v = valid[::step, ::step]
-    return {"index": idx[::step, ::step][v].astype("float32")}
+    feats = _features(bands, pre, method, nir)
+    shape = next(iter(feats.values())).shape
+    step = max(1, int(math.ceil(math.sqrt(int(np.prod(shape)) / max(1, max_pixels)))))
+    sl = (slice(None, None, step), slice(None, None, step))
+    sub_b = {k: np.asarray(v)[sl] for k, v in bands.items()}
+    sub_p = {k: np.asarray(v)[sl] for k, v in pre.items()} if pre is not None else None
+    sub_u = unobserved[sl] if unobserved is not None else None
+    sub_f = {k: v[sl] for k, v in feats.items()}
+    hidden, unburnable, _ = _masks(sub_b, sub_p, next(iter(sub_f.values())).shape, sub_u)
+    ok = ~hidden & ~unburnable
+    for v in sub_f.values():
+        ok &= np.isfinite(v)
+    return {k: v[ok].astype("float32") for k, v in sub_f.items()}
+
+
+def _otsu(x: np.ndarray, bins: int = 256) -> float:
+    """Otsu's (1979) threshold of ``x`` (between the 0.5 and 99.5 percentiles)."""
+    lo, hi = np.percentile(x, [0.5, 99.5])
+    if not hi > lo:
+        return float(lo)
+    h, edges = np.histogram(np.clip(x, lo, hi), bins=bins, range=(lo, hi))
+    p = h.astype("float64") / h.sum()
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    w0 = np.cumsum(p)
+    m = np.cumsum(p * centres)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        between = (m[-1] * w0 - m) ** 2 / (w0 * (1.0 - w0))
+    between[~np.isfinite(between)] = -1.0
+    return float(edges[int(np.argmax(between)) + 1])
+
+
+@dataclass(frozen=True)
+class _Mixture:
+    w: tuple[float, float]  # burned (low), unburned (high) weights
+    mu: tuple[float, float]
+    sd: tuple[float, float]
+
+    @property
+    def separability(self) -> float:
+        return abs(self.mu[1] - self.mu[0]) / (self.sd[0] + self.sd[1])
+
+    def crossing(self) -> float:
+        """Index value between the means where the burned posterior is 0.5."""
+        z = np.linspace(self.mu[0], self.mu[1], 1025)
+        pb = self.w[0] * np.exp(-0.5 * ((z - self.mu[0]) / self.sd[0]) ** 2) / self.sd[0]
+        pu = self.w[1] * np.exp(-0.5 * ((z - self.mu[1]) / self.sd[1]) ** 2) / self.sd[1]
+        i = int(np.argmax(pb < pu)) if (pb < pu).any() else len(z) - 1
+        return float(z[i])
+
+
+def _mixture(x: np.ndarray, iters: int = 200) -> _Mixture | None:
+    """Two-component 1-D Gaussian mixture by EM (Dempster et al. 1977), started from the
+    two sides of Otsu's threshold; None when a side is empty."""
+    x = x.astype("float64")
+    t = _otsu(x)
+    lo, hi = x[x < t], x[x >= t]
+    if lo.size < 2 or hi.size < 2:
+        return None
+    w = np.array([lo.size, hi.size], float) / x.size
+    mu = np.array([lo.mean(), hi.mean()])
+    sd = np.maximum(np.array([lo.std(), hi.std()]), 1e-3)
+    for _ in range(iters):
+        dens = w[:, None] * np.exp(-0.5 * ((x[None, :] - mu[:, None]) / sd[:, None]) ** 2) / sd[:, None]
+        tot = dens.sum(axis=0)
+        tot[tot == 0] = 1e-300
+        r = dens / tot
+        nk = np.maximum(r.sum(axis=1), 1e-9)
+        mu_new = (r * x).sum(axis=1) / nk
+        sd = np.maximum(np.sqrt((r * (x[None, :] - mu_new[:, None]) ** 2).sum(axis=1) / nk), 1e-3)
+        w = nk / x.size
+        if np.max(np.abs(mu_new - mu)) < 1e-6:
+            mu = mu_new
+            break
+        mu = mu_new
+    if mu[0] > mu[1]:
+        w, mu, sd = w[::-1], mu[::-1], sd[::-1]
+    return _Mixture((float(w[0]), float(w[1])), (float(mu[0]), float(mu[1])), (float(sd[0]), float(sd[1])))
+
+
+def _fit_post(samples: list[dict[str, np.ndarray]], order: tuple[str, ...]) -> tuple[BurnFit | None, dict[str, float]]:
+    """The best accepted burned / unburned mixture over the post-fire indices in ``order``."""
+    best: BurnFit | None = None
+    stats: dict[str, float] = {}
+    for name in order:
+        if not samples or any(name not in s for s in samples):
+            continue
+        x = np.concatenate([s[name] for s in samples])
+        if x.size > 200_000:  # a regular subsample keeps EM fast; the statistics do not need more
+            x = x[:: int(math.ceil(x.size / 200_000))]
+        mix = _mixture(x) if x.size >= 100 else None
+        if mix is None:
+            continue
+        m = mix.separability
+        stats.update({f"{name}_separability_m": m, f"{name}_burned_mean": mix.mu[0],
+                      f"{name}_unburned_mean": mix.mu[1], f"{name}_burned_share": mix.w[0]})
+        ok = (m >= MIN_SEPARABILITY and mix.mu[0] < POST_BREAKS[name] and mix.w[0] >= MIN_BURNED_SHARE
+              and mix.w[0] * x.size >= 50)
+        if not ok or (best is not None and m <= dict(best.stats)["separability_m"]):
+            continue
+        thr = mix.crossing()
+        best = BurnFit(method="adaptive", threshold=thr, side="lt", source="scene", n_samples=int(x.size),
+                       index=name, burned_width=max(thr - mix.mu[0], 1e-3), unburned_width=max(mix.mu[1] - thr, 1e-3),
+                       stats=(("separability_m", m), ("burned_share", mix.w[0])))
+    return best, stats
 
 
 def fit(samples: list[dict[str, np.ndarray]], method: str) -> BurnFit:
     """Scene statistics and the threshold of ``method`` from the samples of every block.
+
+    * ``nbr``, ``nbr2``: the literature threshold (:data:`THRESHOLDS`), nothing fitted.
+    * ``adaptive``: a two-component Gaussian mixture on each post-fire index present
+      (NBR2, NBR); a mixture is a burned / unburned split when its Kaufman & Remer
+      separability M >= :data:`MIN_SEPARABILITY`, its low ("burned") component lies below
+      the index's literature break (:data:`POST_BREAKS`) and holds >= :data:`MIN_BURNED_SHARE`
+      of the sample. The most separable accepted index wins; the threshold is where the two
+      components' posteriors cross. No accepted split: the literature break of NBR2 (else NBR).
+    * ``dnbr``: dNBR >= 0.10, confirmed by the post-fire NBR below the larger of 0.10 and
+      the adaptive NBR threshold of the post-fire scene (where it has a burned mode).
 
     Parameters
     ----------
@@ -250,9 +430,31 @@ def fit(samples: list[dict[str, np.ndarray]], method: str) -> BurnFit:
     BurnFit
         The fitted rule.
     """
+    n = int(sum(len(next(iter(s.values()))) for s in samples if s))
+    if method in ("nbr", "nbr2"):
+        thr, side = THRESHOLDS[method]
+        return BurnFit(method=method, threshold=thr, side=side, n_samples=n, index=method)
+    if method == "adaptive":
+        best, stats = _fit_post(samples, ("nbr2", "nbr"))
+        if best is not None:
+            return replace(best, stats=tuple(sorted({**stats, **dict(best.stats)}.items())))
+        name = "nbr2" if samples and all("nbr2" in s for s in samples) else "nbr"
+        return BurnFit(method="adaptive", threshold=POST_BREAKS[name], side="lt", n_samples=n, index=name,
+                       stats=tuple(sorted(stats.items())))
     thr, side = THRESHOLDS[method]
-    n = int(sum(len(s["index"]) for s in samples))
-    return BurnFit(method=method, threshold=thr, side=side, source="literature", n_samples=n)
+    post, stats = _fit_post(samples, ("nbr",))
+    confirm = max(POST_BREAKS["nbr"], post.threshold) if post is not None else POST_BREAKS["nbr"]
+    return BurnFit(method=method, threshold=thr, side=side, n_samples=n, index="dnbr", confirm_threshold=confirm,
+                   stats=tuple(sorted(stats.items())))
+
+
+def _confidence(idx: np.ndarray, thr: float, side: str, burned_width: float, unburned_width: float) -> np.ndarray:
+    """Logistic score 0.5 at ``thr``, 0.95 ``burned_width`` beyond it, 0.05 ``unburned_width`` before it."""
+    with np.errstate(invalid="ignore"):
+        d = (idx - thr) if side == "ge" else (thr - idx)  # > 0 on the burned side
+        k = np.where(d >= 0, math.log(19.0) / burned_width, math.log(19.0) / unburned_width)
+        z = np.clip(np.nan_to_num(d * k, nan=-50.0), -50.0, 50.0)
+    return (1.0 / (1.0 + np.exp(-z))).astype("float32")
 
 
 def classify(bands: Mapping[str, np.ndarray], *, pre: Mapping[str, np.ndarray] | None = None,
@@ -272,18 +474,24 @@ def classify(bands: Mapping[str, np.ndarray], *, pre: Mapping[str, np.ndarray] |
     Returns
     -------
     BurnBlock
-        Candidates, observed pixels, index and confidence.
+        Candidates, observed pixels, index, confidence and the guards' masks.
     """
     thr = fit.threshold if threshold is None else float(threshold)
-    idx = _index(bands, pre, method, nir).astype("float32")
-    valid = _valid(idx, unobserved)
+    feats = _features(bands, pre, method, nir)
+    idx = feats[fit.index or method].astype("float32")
+    hidden, unburnable, excl = _masks(bands, pre, idx.shape, unobserved)
+    valid = np.isfinite(idx) & ~hidden
     with np.errstate(invalid="ignore"):
         raw = (idx >= thr) if fit.side == "ge" else (idx < thr)
-        dist = (idx - thr) if fit.side == "ge" else (thr - idx)
-    raw &= valid
-    conf = np.clip(0.5 + 0.5 * np.nan_to_num(dist, nan=0.0) / fit.scale, 0.0, 1.0).astype("float32")
-    conf[~valid] = 0.0
-    return BurnBlock(raw=raw, valid=valid, index=idx, confidence=conf)
+    conf = _confidence(idx, thr, fit.side, fit.burned_width, fit.unburned_width)
+    if fit.confirm_threshold is not None:
+        post = feats["nbr"]
+        with np.errstate(invalid="ignore"):
+            raw &= post < fit.confirm_threshold
+        conf = np.minimum(conf, _confidence(post, fit.confirm_threshold, "lt", 0.1, 0.1))
+    raw &= valid & ~unburnable
+    conf[~valid | unburnable] = 0.0
+    return BurnBlock(raw=raw, valid=valid, index=idx, confidence=conf, excluded=excl)
 
 
 def finalize(raw: np.ndarray, valid: np.ndarray, *, min_pixels: int, seeds: np.ndarray | None = None) -> np.ndarray:

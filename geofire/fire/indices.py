@@ -11,6 +11,15 @@ Formulas (Sentinel-2 band numbers):
 * RdNBR = dNBR / sqrt(|NBR_pre|)                       Miller & Thode (2007), RSE 109:66-80
   (with NBR in the unscaled -1..1 form; |NBR_pre| floored at 0.001 as in Miller & Thode to
   avoid division by zero)
+* RBR   = dNBR / (NBR_pre + 1.001)                     Parks, Dillon & Miller (2014), Remote
+  Sens. 6:1827 (their dNBR/(NBR_pre/1000 + 1.001) with NBR x 1000, here unscaled)
+* dNBR2 = NBR2_pre - NBR2_post                         the same difference of NBR2
+* MIRBI = 10 B12 - 9.8 B11 + 2                         Trigg & Flasse (2001), IJRS 22:2641
+* BAIM  = 1 / ((0.05 - NIR)^2 + (0.2 - B12)^2)         Martin, Gomez & Chuvieco (2006), Proc.
+  5th Int. Workshop Remote Sens. GIS Forest Fire: the inverse squared distance to the char
+  convergence point in NIR / long-SWIR space, built for Mediterranean burned areas
+* NDSI  = (B03 - B11) / (B03 + B11)                    Dozier (1989), RSE 28:9
+* NDWI  = (B03 - NIR) / (B03 + NIR)                    McFeeters (1996), IJRS 17:1425
 
 USGS dNBR severity classes (Key & Benson 2006, FIREMON LA, dNBR x 1000 ranges -500..-251
 enhanced regrowth high, -250..-101 enhanced regrowth low, -100..+99 unburned, +100..+269 low,
@@ -34,6 +43,12 @@ __all__ = [
     "bais2",
     "dnbr",
     "rdnbr",
+    "rbr",
+    "dnbr2",
+    "mirbi",
+    "baim",
+    "ndsi",
+    "ndwi",
     "dnbr_classes",
     "DNBR_CLASS_NAMES",
     "DNBR_BREAKS",
@@ -113,6 +128,47 @@ def rdnbr(nbr_pre: np.ndarray, nbr_post: np.ndarray) -> np.ndarray:
     pre = _f(nbr_pre)
     d = dnbr(pre, nbr_post)
     return (d / np.sqrt(np.maximum(np.abs(pre), 0.001))).astype("float32")
+
+
+def rbr(nbr_pre: np.ndarray, nbr_post: np.ndarray) -> np.ndarray:
+    """Relativized burn ratio (Parks et al. 2014): dNBR / (NBR_pre + 1.001), NBR unscaled."""
+    pre = _f(nbr_pre)
+    return (dnbr(pre, nbr_post) / (pre + 1.001)).astype("float32")
+
+
+def dnbr2(nbr2_pre: np.ndarray, nbr2_post: np.ndarray) -> np.ndarray:
+    """dNBR2 = NBR2_pre - NBR2_post (NBR2 of each date from :func:`nbr2`)."""
+    return (_f(nbr2_pre) - _f(nbr2_post)).astype("float32")
+
+
+def mirbi(bands: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Mid-infrared burn index (Trigg & Flasse 2001): 10 B12 - 9.8 B11 + 2 (reflectance)."""
+    _need(bands, ["B11", "B12"], "MIRBI")
+    return (10.0 * _f(bands["B12"]) - 9.8 * _f(bands["B11"]) + 2.0).astype("float32")
+
+
+def baim(bands: Mapping[str, np.ndarray], nir: str = "B8A") -> np.ndarray:
+    """BAIM (Martin et al. 2006): 1 / ((0.05 - NIR)^2 + (0.2 - B12)^2), reflectance in."""
+    n = nir_band(bands, nir)
+    _need(bands, [n, "B12"], "BAIM")
+    d2 = (0.05 - _f(bands[n])) ** 2 + (0.2 - _f(bands["B12"])) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = 1.0 / d2
+    out[~np.isfinite(out)] = np.nan
+    return out.astype("float32")
+
+
+def ndsi(bands: Mapping[str, np.ndarray]) -> np.ndarray:
+    """Normalised difference snow index (B03 - B11)/(B03 + B11)."""
+    _need(bands, ["B03", "B11"], "NDSI")
+    return normalized_difference(bands["B03"], bands["B11"])
+
+
+def ndwi(bands: Mapping[str, np.ndarray], nir: str = "B08") -> np.ndarray:
+    """McFeeters NDWI (B03 - NIR)/(B03 + NIR), NIR = ``nir`` if present, else B8A / B08."""
+    n = nir_band(bands, nir)
+    _need(bands, ["B03", n], "NDWI")
+    return normalized_difference(bands["B03"], bands[n])
 
 
 def dnbr_classes(d: np.ndarray) -> np.ndarray:
