@@ -8,7 +8,11 @@ arrival - safety margin"):
 * an edge closes at the earliest fire arrival sampled densely along its geometry
   (:func:`geofire.routing.fire_arrival.slot_closing_times`, from the chosen ensemble quantile raster);
 * an edge may be used only if the traveller leaves it early enough:
-  ``t_exit + safety_margin <= closes_at``.
+  ``t_exit + safety_margin <= closes_at``;
+* a shelter is a destination only while the fire has not reached its own position (arrival +
+  margin before the fire there), and a start can be left only before the fire reaches it: a
+  zero-length step into each shelter and out of each start, closed by that place's fire
+  arrival, like any road (``shelters_may_burn`` keeps fire-rated refuges open).
 
 Travel times do not depend on the entry time and closing times are deadlines, so the network is
 FIFO and a label-setting earliest-arrival A* is exact (see :mod:`geofire.routing.kernels`).
@@ -293,6 +297,11 @@ class _Query:
     shelter_snaps: list[Snap]
     x: np.ndarray  # coordinates of the real nodes, then the virtual ones
     y: np.ndarray
+    #: fire arrival (s) at each start / shelter's own position (``inf``: never or no fire)
+    start_fire_s: list[float] = field(default_factory=list)
+    shelter_fire_s: list[float] = field(default_factory=list)
+    #: virtual node of a place's fire deadline -> the node it hangs on (its snap node)
+    anchor: dict[int, int] = field(default_factory=dict)
 
     @property
     def n_virtual(self) -> int:
@@ -325,6 +334,13 @@ class RoutePlanner:
     landmarks
         Number of ALT landmarks (0 = straight-line bound only); worth it on big graphs with many
         queries (:mod:`geofire.routing.landmarks`).
+    shelters_may_burn
+        Keep a shelter usable after the fire reaches its position (a fire-rated refuge). By
+        default a shelter is a destination only until then: the last step into it closes at the
+        fire arrival at the shelter's own position, like any road (arrival + margin < fire), so
+        a shelter the fire reaches before a group can be there is not a destination for it.
+        A start point is always closed by the fire arrival at its own position (leaving it
+        needs departure + margin < fire: a group the fire reaches at departure is in it).
 
     Raises
     ------
@@ -342,7 +358,7 @@ class RoutePlanner:
     def __init__(self, csr: CSRGraph, travel: TravelModel, *, arrival_min: np.ndarray | None = None,
                  grid: GeoGrid | None = None, safety_margin_s: float = 0.0,
                  sample_spacing_m: float | None = None, travel_time_s: np.ndarray | None = None,
-                 closes_s: np.ndarray | None = None, landmarks: int = 0) -> None:
+                 closes_s: np.ndarray | None = None, landmarks: int = 0, shelters_may_burn: bool = False) -> None:
         if not (math.isfinite(safety_margin_s) and safety_margin_s >= 0):
             raise ConfigError(f"safety_margin_s must be >= 0, got {safety_margin_s}")
         if csr.mode is not None and csr.mode != travel.mode:
@@ -352,6 +368,7 @@ class RoutePlanner:
         self.travel = travel
         self.margin = float(safety_margin_s)
         self.spacing = sample_spacing_m
+        self.shelters_may_burn = bool(shelters_may_burn)
         self.tt = np.ascontiguousarray(travel.travel_times(csr) if travel_time_s is None else travel_time_s,
                                        dtype=np.float64)
         if self.tt.shape != (csr.n_slots,):
@@ -613,6 +630,8 @@ class RoutePlanner:
 
         L = self._geom(s).length
         seg = substring(self._geom(s), d0, d1)
+        if seg.geom_type == "Point":  # a start and a shelter at the same place
+            seg = shapely.LineString([seg, seg])
         if reverse:
             seg = shapely.reverse(seg)
         tt = self.tt[int(self.twin[s]) if reverse else s] * (d1 - d0) / L if L > 0 else 0.0
@@ -639,6 +658,8 @@ class RoutePlanner:
         return out
 
     def _prepare(self, starts: Sequence[Place], shelters: Sequence[Place]) -> _Query:
+        import shapely
+
         csr = self.csr
         n = csr.n_nodes
         vx: list[float] = []
@@ -678,6 +699,28 @@ class RoutePlanner:
             # a shelter on the same road piece: go there directly
             ex += self._same_piece_extras(sv, sn, L, d, shelter_snaps, shelter_nodes)
             start_nodes.append(sv)
+        # the places' own fire deadlines: a zero-length step out of a start and into a shelter,
+        # closed just before the fire arrival at the place itself (being there when the fire
+        # arrives is being in the fire: a place is open while t + margin < its fire arrival)
+        start_fire = self._place_fire_s(starts)
+        shelter_fire = [math.inf] * len(shelters) if self.shelters_may_burn else self._place_fire_s(shelters)
+        anchor: dict[int, int] = {}
+
+        def add_deadline(node: int, closes: float, leaving: bool) -> int:
+            v = n + len(vx)
+            px, py = (float(csr.x[node]), float(csr.y[node])) if node < n else (vx[node - n], vy[node - n])
+            vx.append(px)
+            vy.append(py)
+            anchor[v] = node
+            step = shapely.LineString([(px, py), (px, py)])
+            closes = float(np.nextafter(closes, -math.inf))
+            ex.append((v, node, 0.0, closes, step, 0.0, -1) if leaving else (node, v, 0.0, closes, step, 0.0, -1))
+            return v
+
+        start_nodes = [add_deadline(s, t, leaving=True) if math.isfinite(t) else s
+                       for s, t in zip(start_nodes, start_fire, strict=True)]
+        shelter_nodes = [add_deadline(g, t, leaving=False) if math.isfinite(t) else g
+                         for g, t in zip(shelter_nodes, shelter_fire, strict=True)]
         order = sorted(range(len(ex)), key=lambda k: ex[k][0])
         ex = [ex[k] for k in order]
         return _Query(
@@ -691,7 +734,15 @@ class RoutePlanner:
             start_nodes=start_nodes, shelter_nodes=shelter_nodes,
             start_snaps=start_snaps, shelter_snaps=shelter_snaps,
             x=np.concatenate([csr.x, np.asarray(vx, dtype=np.float64)]),
-            y=np.concatenate([csr.y, np.asarray(vy, dtype=np.float64)]))
+            y=np.concatenate([csr.y, np.asarray(vy, dtype=np.float64)]),
+            start_fire_s=start_fire, shelter_fire_s=shelter_fire, anchor=anchor)
+
+    def _place_fire_s(self, places: Sequence[Place]) -> list[float]:
+        """Fire arrival (s) at each place's own position (``inf``: never, or no fire raster)."""
+        if self.arrival_min is None or self.grid is None or not places:
+            return [math.inf] * len(places)
+        return [float(t) for t in point_arrival_s(self.arrival_min, self.grid, np.array([p.x for p in places]),
+                                                  np.array([p.y for p in places]))]
 
     def _search(self, q: _Query, sources: Sequence[int], times: Sequence[float], goals: Sequence[int], *,
                 fire: bool = True, cost_mult: np.ndarray | None = None, ex_mult: np.ndarray | None = None,
@@ -711,7 +762,8 @@ class RoutePlanner:
         if self.landmarks is not None and self.landmarks.nodes.size:
             an: list[int] = []
             ao: list[float] = []
-            for g in gl:
+            for goal in gl:
+                g = q.anchor.get(goal, goal)  # a shelter's fire-deadline step takes no time
                 if g < csr.n_nodes:
                     an.append(g)
                     ao.append(0.0)
@@ -742,6 +794,12 @@ class RoutePlanner:
             chain.append((int(pred_slot[v]), v))
             v = int(pred_node[v])
         chain.reverse()
+        # the zero-length fire-deadline steps out of the start and into the shelter are no road:
+        # they count for the slack only
+        deadline = [k for k in (-2 - ps for ps, _ in chain if ps <= -2) if q.ex_base[k] == -1]
+        while chain and chain[0][0] <= -2 and q.ex_base[-2 - chain[0][0]] == -1:
+            v = chain.pop(0)[1]
+        chain = [(ps, w) for ps, w in chain if not (ps <= -2 and q.ex_base[-2 - ps] == -1)]
         segs: list[Segment] = []
         nodes: list[Any] = [csr.node_ids[v] if v < csr.n_nodes else None]
         for ps, w in chain:
@@ -777,6 +835,8 @@ class RoutePlanner:
             vt.append(vt[0])
         geom = shapely.LineString(coords)
         slack = min((sg.closes_at - sg.t_exit for sg in segs), default=math.inf)
+        if fire:
+            slack = min([slack, *(float(q.ex_closes[k]) - float(time[q.ex_dst[k]]) for k in deadline)])
         gi = q.shelter_nodes.index(goal)
         route = Route(start_id=start.id, shelter_id=shelters[gi].id, rank=0, mode=self.travel.mode,
                       depart_s=float(depart_s), eta_s=float(time[goal]),
@@ -1042,6 +1102,7 @@ class RoutePlanner:
         """Road network component of node ``v`` (a virtual node: that of the road node it links to;
         -1 if none)."""
         csr = self.csr
+        v = q.anchor.get(v, v)  # a place's fire-deadline node: the node it hangs on
         if v < csr.n_nodes:
             return int(csr.component[v])
         for k in range(q.ex_src.shape[0]):
@@ -1098,8 +1159,19 @@ class RoutePlanner:
         s = q.start_nodes[i]
         blocked: dict[str, str] = {}
         cs = self._component_of(q, s)
+        margin = f"(+{self.margin:.0f} s margin)"
+        start_fire = q.start_fire_s[i]
         for gi, sh in enumerate(shelters):
             g = q.shelter_nodes[gi]
+            shelter_fire = q.shelter_fire_s[gi]
+            if start_fire <= t0 + self.margin:
+                blocked[sh.id] = (f"the start is in the forecast fire from {self._when(start_fire)}, before "
+                                  f"departure {margin}")
+                continue
+            if shelter_fire <= t0 + self.margin:
+                blocked[sh.id] = (f"the shelter is in the forecast fire from {self._when(shelter_fire)}, before "
+                                  f"the group can be there {margin}")
+                continue
             if self._component_of(q, g) != cs:
                 blocked[sh.id] = "no road connects the start to this shelter (separate road network)"
                 continue
@@ -1110,6 +1182,9 @@ class RoutePlanner:
             r = self._build_route(q, t2, ps, pn, int(goal), start, shelters, t0, fire=False)
             # first piece of the no-fire fastest route that the fire closes before the traveller is off it
             blocked[sh.id] = self._fire_block(q, r, t0)
+            if blocked[sh.id] == "blocked by fire" and r.eta_s + self.margin >= shelter_fire:
+                blocked[sh.id] = (f"the forecast fire reaches the shelter at {self._when(shelter_fire)}; the "
+                                  f"fastest road route would arrive at {self._when(r.eta_s)} {margin}")
         # shelter in place: the reachable node with the most time before fire
         sip = self._shelter_in_place(time)
         msg = (f"{start.id}: NO SAFE ROUTE to any of {len(shelters)} shelter(s) departing at {self._when(t0)}. " +

@@ -134,11 +134,11 @@ def _road_graph(ctx: StepContext[Config]) -> Any:
     raise ConfigError("routing: no road graph: add a road_graph step (roads section) or set routing.road_vectors")
 
 
-def _shelters_outside_fire(ctx: StepContext[Config], shelters: list[Place], arrival: np.ndarray, grid: Any,
-                           clock: Clock, first_departure_s: float) -> list[Place]:
-    """Drop the shelters that burn before anyone could leave for them (a place on fire is no
-    shelter) and say when the fire reaches the others; ``shelters_may_burn`` keeps them all
-    (fire-rated refuges)."""
+def _shelters_in_fire(ctx: StepContext[Config], shelters: list[Place], arrival: np.ndarray, grid: Any,
+                      clock: Clock, first_departure_s: float) -> None:
+    """Say which shelters the fire reaches, and when; refuse when every one burns before anyone
+    could leave for it. The planner never routes a group into a shelter the fire reaches before
+    the group is there (+ the safety margin) unless ``shelters_may_burn`` (fire-rated refuges)."""
     cfg = ctx.config
     burn = point_arrival_s(arrival, grid, np.array([s.x for s in shelters]), np.array([s.y for s in shelters]))
     kept: list[Place] = []
@@ -152,14 +152,14 @@ def _shelters_outside_fire(ctx: StepContext[Config], shelters: list[Place], arri
                      "routing.shelters_may_burn: true)", kind="shelter")
         else:
             kept.append(sh)
-            ctx.warn(f"{who} is reached by the forecast fire at {clock.when(float(t))}: groups sent there must "
-                     "move on before then", kind="shelter")
+            ctx.warn(f"{who} is reached by the forecast fire at {clock.when(float(t))}: it is a destination only "
+                     "for groups that can be there before then (+ the safety margin), and they must move on",
+                     kind="shelter")
     if not kept:
         raise InputDataError(
             f"routing: every shelter ({', '.join(s.id for s in shelters)}) is in the forecast fire before anyone can "
             "leave for it, so no group has a safe destination. Add shelters outside the fire, or set "
             "routing.shelters_may_burn: true for fire-rated refuges")
-    return kept
 
 
 def _starts_in_fire(ctx: StepContext[Config], starts: list[Place], departs: list[float], arrival: np.ndarray,
@@ -277,7 +277,7 @@ def _route_by_mode(ctx: StepContext[Config], G: Any, csr: CSRGraph, starts: list
         ctx.progress(f"{mode}: {view.n_slots} directed edges of the road graph open to it; "
                      "edge closing times from the fire arrival raster")
         planner = RoutePlanner(view, travel, arrival_min=arrival, grid=agrid, safety_margin_s=cfg.safety_margin_s,
-                               sample_spacing_m=cfg.sample_spacing_m)
+                               sample_spacing_m=cfg.sample_spacing_m, shelters_may_burn=cfg.shelters_may_burn)
         planner.clock = clock
         group = [starts[i] for i in idx]
         _check_snaps(ctx, planner, [*group, *shelters], cfg.max_snap_distance_m)
@@ -314,7 +314,7 @@ def run_routing(ctx: StepContext[Config]) -> dict[str, Path]:
     centre = ctx.aoi.geometry.centroid
     clock = clock_for(ref, ctx.aoi.crs, centre.x, centre.y)
     if arrival is not None:
-        shelters = _shelters_outside_fire(ctx, shelters, arrival, agrid, clock, min(departs))
+        _shelters_in_fire(ctx, shelters, arrival, agrid, clock, min(departs))
         _starts_in_fire(ctx, starts, departs, arrival, agrid, clock)
     planner, latest, results = _route_by_mode(ctx, G, csr, starts, departs, modes, shelters, arrival, agrid, clock)
     lat, nxt, idx, _ = latest
