@@ -25,8 +25,9 @@ missing returns no mask. Reflectance is unitless (0..1).
   present), the MODIS / Sentinel-2 snow test (Dozier 1989, RSE 28:9; Hall et al. 1995,
   RSE 54:127). Without B03: snow is far brighter in the NIR than at 1.6 / 2.2 um, which no
   vegetated, bare or burned surface is: NIR > 0.30 and B11 < 0.25 NIR (or, without B11,
-  B12 < 0.10 NIR). Without a NIR band either: a pixel dark in both SWIR bands
-  (B11 < 0.08 and B12 < 0.08) is excluded as possible snow, ice or water.
+  NIR > 0.50 and B12 < 0.15 NIR: dense crops reach NIR 0.5 at B12 / NIR ~ 0.13). Without
+  a NIR band either: a pixel dark at 1.6 um (B11 < 0.10) is excluded as possible snow,
+  ice or water (char stays above: B11 >= 0.108 everywhere in the real BC C50929 burn).
 * ``water``: NDWI = (B03 - NIR)/(B03 + NIR) > 0 (McFeeters 1996, IJRS 17:1425); without
   B03, B12 < 0.03 and NIR < 0.05 (or B11 < 0.05): open water absorbs the NIR and SWIR.
 * ``bare``: bright bare rock, soil and built-up surfaces, and without B02 also clouds:
@@ -87,7 +88,7 @@ def nodata(bands: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def snow(bands: Mapping[str, np.ndarray]) -> np.ndarray | None:
-    """Snow and ice (see the module docstring); None without B11 or B12."""
+    """Snow and ice (see the module docstring); None without the bands of any test."""
     nir = _nir(bands)
     with np.errstate(invalid="ignore"):
         if "B03" in bands and "B11" in bands:
@@ -99,9 +100,9 @@ def snow(bands: Mapping[str, np.ndarray]) -> np.ndarray | None:
         if nir is not None and "B11" in bands:
             return (nir > 0.30) & (_f(bands["B11"]) < 0.25 * nir)
         if nir is not None and "B12" in bands:
-            return (nir > 0.30) & (_f(bands["B12"]) < 0.10 * nir)
-        if "B11" in bands and "B12" in bands:
-            return (_f(bands["B11"]) < 0.08) & (_f(bands["B12"]) < 0.08)
+            return (nir > 0.50) & (_f(bands["B12"]) < 0.15 * nir)
+        if "B11" in bands:
+            return _f(bands["B11"]) < 0.10
     return None
 
 
