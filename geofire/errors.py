@@ -2,11 +2,16 @@
 
 Every error geofire raises on purpose derives from :class:`GeofireError` *and* from the builtin
 exception it means, so callers can catch either (``except ValueError`` keeps working).
-The CLI maps ``GeofireError`` to exit code 2 (the user's input is wrong) and anything else to 1.
+The CLI maps ``GeofireError`` to exit code 2 (the user's input is wrong), and so an error of
+the machine the user can fix (:func:`environment_error`: disk full, read-only, permission
+denied); anything else to 1.
 Messages say what is wrong, where (file, field, coordinate) and what to do.
 """
 
 from __future__ import annotations
+
+import errno
+import os
 
 
 class GeofireError(Exception):
@@ -47,3 +52,48 @@ class RunLockedError(GeofireError, RuntimeError):
 class NoSafeRouteError(GeofireError, RuntimeError):
     """No shelter can be reached before the fire closes the way (callers usually get a result
     object saying so instead; this is raised only where a route is strictly required)."""
+
+
+#: What to do when the machine stops a run, by errno (an OSError raised anywhere in the run).
+ENVIRONMENT_ADVICE = {
+    errno.ENOSPC: "the disk is full: free space (old run folders in the output folder can go) or give --out "
+                  "a folder on another disk, then run again",
+    errno.EDQUOT: "your disk quota is used up: free space (old run folders in the output folder can go) or "
+                  "give --out a folder on another disk, then run again",
+    errno.EROFS: "the file system is read-only: give --out a folder on a writable disk",
+    errno.EACCES: "check the permissions (ls -l): the inputs must be readable and the output folder writable "
+                  "by this user, or give --out a folder you own",
+}
+
+
+def environment_error(exc: BaseException) -> str | None:
+    """The message for an error of the machine rather than of geofire or its input.
+
+    A full or read-only disk, a used-up quota, a permission denied (``exc`` or an error it was
+    raised from). Errors without an errno (GDAL's) are recognised by the system's message text.
+    The CLI and the multi-workflow executors report them as the user's to fix (exit 2).
+
+    Parameters
+    ----------
+    exc : BaseException
+        The error that stopped a run.
+
+    Returns
+    -------
+    str or None
+        What failed, on which path, and what to do; None for any other error.
+    """
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        seen.add(id(cur))
+        if isinstance(cur, OSError):
+            code = cur.errno if cur.errno in ENVIRONMENT_ADVICE else None
+            if code is None and cur.errno is None:
+                code = next((c for c in ENVIRONMENT_ADVICE if os.strerror(c) in str(cur)), None)
+            if code is not None:
+                where = " -> ".join(os.fspath(f) for f in (cur.filename, cur.filename2) if f is not None)
+                what = f"{os.strerror(code)}: {where}" if where else str(cur)
+                return f"{what}. {ENVIRONMENT_ADVICE[code]}"
+        cur = cur.__cause__ or (None if cur.__suppress_context__ else cur.__context__)
+    return None

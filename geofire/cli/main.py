@@ -8,10 +8,8 @@ names the path); 1 anything else; 130 interrupted (Ctrl-C or SIGTERM).
 from __future__ import annotations
 
 import argparse
-import errno
 import json
 import logging
-import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -22,6 +20,7 @@ from geofire.cli.roads import COMMANDS as ROADS_COMMANDS
 from geofire.cli.table import Command
 from geofire.cli.watch import COMMANDS as WATCH_COMMANDS
 from geofire.errors import GeofireError
+from geofire.errors import environment_error as _environment_error
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -107,7 +106,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         for summary in summaries:
             con.print(str(summary))
         kinds = {s.error_kind for s in summaries if not s.ok}
-        return 0 if not kinds else (2 if kinds == {"input"} else 1)  # same codes as a single run
+        return 0 if not kinds else (2 if kinds <= {"input", "environment"} else 1)  # as for a single run
     with _StepDisplay(args.quiet) as display:
         result = run_workflow(args.workflows[0], out_root=args.out, force=args.force,
                               from_step=args.from_step, progress=display)
@@ -286,38 +285,6 @@ def build_parser() -> argparse.ArgumentParser:
         command.add_arguments(p)
         p.set_defaults(func=command.run)
     return parser
-
-
-#: What to do when the machine stops a run, by errno (an OSError raised anywhere in the run).
-_ENVIRONMENT_ADVICE = {
-    errno.ENOSPC: "the disk is full: free space (old run folders in the output folder can go) or give --out "
-                  "a folder on another disk, then run again",
-    errno.EDQUOT: "your disk quota is used up: free space (old run folders in the output folder can go) or "
-                  "give --out a folder on another disk, then run again",
-    errno.EROFS: "the file system is read-only: give --out a folder on a writable disk",
-    errno.EACCES: "check the permissions (ls -l): the inputs must be readable and the output folder writable "
-                  "by this user, or give --out a folder you own",
-}
-
-
-def _environment_error(exc: BaseException) -> str | None:
-    """The message for an error of the machine rather than of geofire or its input: a full or
-    read-only disk, a permission denied (``exc`` or an error it was raised from); else None.
-    Errors without an errno (GDAL's) are recognised by the system's message text."""
-    seen: set[int] = set()
-    cur: BaseException | None = exc
-    while cur is not None and id(cur) not in seen:
-        seen.add(id(cur))
-        if isinstance(cur, OSError):
-            code = cur.errno if cur.errno in _ENVIRONMENT_ADVICE else None
-            if code is None and cur.errno is None:
-                code = next((c for c in _ENVIRONMENT_ADVICE if os.strerror(c) in str(cur)), None)
-            if code is not None:
-                where = " -> ".join(os.fspath(f) for f in (cur.filename, cur.filename2) if f is not None)
-                what = f"{os.strerror(code)}: {where}" if where else str(cur)
-                return f"{what}. {_ENVIRONMENT_ADVICE[code]}"
-        cur = cur.__cause__ or (None if cur.__suppress_context__ else cur.__context__)
-    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:

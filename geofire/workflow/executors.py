@@ -12,6 +12,9 @@ each, and per-worker limits on GDAL's block cache and on the thread pools of GDA
 No file is written by two processes: every AOI writes only into its own run folder (its own
 GeoPackage included); two workflows that would share an output folder are refused before
 anything is submitted. One failing AOI is reported in its summary and never stops the others.
+A full or read-only disk or a permission denied, on a worker or here, is reported as the CLI
+reports it for one run (the path and what to do; ``error_kind`` ``"environment"``, exit 2),
+never as a crash.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from geofire.errors import ConfigError, GeofireError
+from geofire.errors import ConfigError, GeofireError, environment_error
 
 __all__ = ["RunSummary", "WorkerSettings", "run_many", "local_cluster", "apply_worker_settings", "map_tasks"]
 
@@ -81,7 +84,8 @@ class RunSummary:
     steps: dict[str, str] = field(default_factory=dict)
     seconds: float = 0.0
     error: str | None = None
-    #: "input" for a GeofireError (the user's data/config), "crash" for anything else
+    #: "input" for a GeofireError (the user's data/config), "environment" for a full or read-only
+    #: disk or a permission denied (:func:`geofire.errors.environment_error`), "crash" for anything else
     error_kind: str | None = None
     worker: str = ""
 
@@ -152,9 +156,21 @@ def _run_task(spec: dict[str, Any]) -> dict[str, Any]:
         summary.error, summary.error_kind = str(exc), "input"
         summary.error += "".join(f"\n{n}" for n in getattr(exc, "__notes__", []))
     except Exception as exc:
-        summary.error, summary.error_kind = f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}", "crash"
+        _failed(summary, exc, traceback.format_exc())
     summary.seconds = round(time.perf_counter() - t0, 3)
     return asdict(summary)
+
+
+def _failed(summary: RunSummary, exc: BaseException, trace: str = "") -> None:
+    """Record an error that is not a :class:`GeofireError` in ``summary``: the machine's (disk
+    full, read-only, permission denied: the path and what to do, kind ``"environment"``) or a
+    crash (type, message and ``trace``)."""
+    environment = environment_error(exc)
+    if environment is not None:
+        summary.error, summary.error_kind = environment, "environment"
+        summary.error += "".join(f"\n{n}" for n in getattr(exc, "__notes__", []))
+    else:
+        summary.error, summary.error_kind = f"{type(exc).__name__}: {exc}" + (f"\n{trace}" if trace else ""), "crash"
 
 
 def local_cluster(n_workers: int = 2, settings: WorkerSettings | None = None, **kwargs: Any) -> Any:
@@ -271,8 +287,9 @@ def _run_on_dask(todo: list[tuple[int, dict[str, Any]]], specs: list[dict[str, A
                 results[i] = RunSummary(**fut.result())
             except Exception as exc:  # the worker died (e.g. killed for memory): only this AOI fails
                 spec = specs[i] or {}
-                results[i] = RunSummary(workflow=spec.get("workflow", ""), name=spec.get("name"),
-                                        error=f"{type(exc).__name__}: {exc}", error_kind="crash")
+                lost = RunSummary(workflow=spec.get("workflow", ""), name=spec.get("name"))
+                _failed(lost, exc)
+                results[i] = lost
             log.info("%s", results[i])
     finally:
         if own_client is not None:
