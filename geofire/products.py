@@ -18,6 +18,7 @@ S2_STACK: Final = "s2_stack"
 S2_MASKS: Final = "s2_masks"
 S2_STACK_PRE: Final = "s2_stack_pre"
 S2_MASKS_PRE: Final = "s2_masks_pre"
+PRE_FIRE_DATE: Final = "pre_fire_date"
 
 # ---- fire_products step
 FIRE_VECTORS: Final = "fire_vectors"

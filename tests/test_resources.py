@@ -137,8 +137,8 @@ def test_staging_counts_all_bands_and_the_pre_fire_scene(tmp_path, monkeypatch):
     wf = _wf(tmp_path, resolution_m=10.0, satellite={"scene": str(scene), "pre_fire_scene": str(scene)})
     monkeypatch.setattr(shutil, "disk_usage", lambda p: Usage(1, 0, 10**9))
     (msg,) = check_resources(wf, out_root=tmp_path)
-    # 2 scenes x 50 M pixels x (13 bands x 4 + 1) bytes = 5.3 GB
-    assert "5.3 GB" in msg and "13 bands" in msg and "pre-fire" in msg
+    # post-fire + pre-fire staged + their composite: 3 x 50 M pixels x (13 bands x 4 + 1) bytes = 7.95 GB
+    assert "7.95 GB" in msg and "13 bands" in msg and "pre-fire" in msg
 
 
 def _ortho(path: Path, width: int, height: int, count: int) -> Path:

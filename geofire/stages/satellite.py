@@ -4,7 +4,8 @@ Steps (in order):
 
 * ``satellite`` -- read the scene (``.SAFE``/``.zip``/COG folder/GeoTIFF/ENVI/STAC) onto the
   AOI grid at ``resolution_m``: ``s2_stack`` (``work/s2_stack.tif``) and ``s2_masks``
-  (``work/s2_masks.tif``); with ``pre_fire_scene`` also ``s2_stack_pre``/``s2_masks_pre``.
+  (``work/s2_masks.tif``); with ``pre_fire`` also the per-pixel pre-fire composite
+  ``s2_stack_pre``/``s2_masks_pre`` and its dates ``pre_fire_date`` (``rasters/pre_fire_date.tif``).
 * ``fire_products`` -- indices, active fire, burned area, smoke + plume, fire source,
   polygons: ``fire_vectors`` (``work/fire.gpkg``), ``fire_summary``
   (``work/fire_summary.json``) and one COG per product in ``rasters/`` (logical name = stem),
@@ -17,7 +18,7 @@ The step functions are in :mod:`geofire.stages.satellite_steps`; the library cod
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Literal, get_args
+from typing import Any, Literal, get_args
 
 from pydantic import AwareDatetime, Field, ValidationInfo, field_validator, model_validator
 
@@ -97,7 +98,14 @@ class Config(Section):
 
     scene: InputPath = Field(description="Post-fire (or active-fire) Sentinel-2 scene: .SAFE folder or .zip, "
                                          "folder of band GeoTIFFs/COGs, multi-band GeoTIFF/ENVI, or STAC item/catalog")
-    pre_fire_scene: InputPath | None = Field(None, description="Optional pre-fire scene for dNBR/RdNBR")
+    pre_fire: Literal["auto"] | InputPath | list[InputPath] | None = Field(
+        None, description="Pre-fire view for change detection (dNBR, RdNBR, RBR, severity): a scene, a list of "
+                          "scenes, or auto (the earlier scenes beside satellite.scene: its folder or STAC catalog); "
+                          "per pixel the latest clear observation is used, its date in rasters/pre_fire_date.tif")
+    pre_fire_max_age_days: Float = Field(120.0, gt=0, description="pre_fire: auto uses scenes at most this many "
+                                                                   "days before the post-fire scene")
+    pre_fire_max_scenes: Int = Field(4, ge=1, le=20, description="At most this many pre-fire scenes (newest "
+                                                                 "first) fill the per-pixel composite")
     item_id: str | None = Field(None, description="STAC catalog: the item to use (default: the latest)")
     band_names: list[str | None] | None = Field(
         None, description="Names of the bands of a multi-band file, in order (overrides band descriptions); "
@@ -118,6 +126,17 @@ class Config(Section):
     min_polygon_area_m2: Float = Field(0.0, ge=0, description="Drop fire/burn polygons smaller than this")
     quicklooks: Bool = Field(True, description="Write the four PNG views into quicklooks/")
     validation: ValidationConfig | None = Field(None, description="Score a product against a reference mask")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _older_spelling(cls, data: Any) -> Any:
+        """``pre_fire_scene: x`` (one scene) is the older spelling of ``pre_fire: x``."""
+        if isinstance(data, dict) and "pre_fire_scene" in data:
+            data = dict(data)
+            if data.get("pre_fire") is not None:
+                raise ValueError("give satellite.pre_fire or its older spelling pre_fire_scene, not both")
+            data["pre_fire"] = data.pop("pre_fire_scene")
+        return data
 
     @field_validator("bands", "band_names")
     @classmethod
@@ -147,8 +166,16 @@ class Config(Section):
 
 
 def _scene_inputs(cfg: Config) -> list[Path]:
-    """The files step ``satellite`` reads: the scene(s)."""
-    return [cfg.scene] + ([cfg.pre_fire_scene] if cfg.pre_fire_scene else [])
+    """The files step ``satellite`` reads: the scene(s); with ``pre_fire: auto`` the scene's
+    folder or catalog is listed again when the step runs."""
+    pre = cfg.pre_fire
+    if pre is None:
+        return [cfg.scene]
+    if pre == "auto":  # a new earlier pass in the folder must invalidate the cached composite
+        from geofire.sentinel2.prefire import scenes_beside
+
+        return [cfg.scene, *scenes_beside(cfg.scene)]
+    return [cfg.scene, *(pre if isinstance(pre, list) else [pre])]
 
 
 def _fire_inputs(cfg: Config) -> list[Path]:
@@ -157,17 +184,16 @@ def _fire_inputs(cfg: Config) -> list[Path]:
     return [cfg.validation.reference] if cfg.validation is not None else []
 
 
-def _stacks(cfg: Config) -> tuple[str, ...]:
-    pre = (P.S2_STACK_PRE, P.S2_MASKS_PRE) if cfg.pre_fire_scene is not None else ()
-    return (P.S2_STACK, P.S2_MASKS, *pre)
+_PRE_FIRE = (P.S2_STACK_PRE, P.S2_MASKS_PRE, P.PRE_FIRE_DATE)
 
 
 _STEPS = "geofire.stages.satellite_steps"
 
 STAGE = Stage("satellite", Config, (
     Step("satellite", f"{_STEPS}:run_satellite", section="satellite", input_files=_scene_inputs,
-         produces=_stacks, satellite_dependent=True,
-         produces_when=dict.fromkeys((P.S2_STACK_PRE, P.S2_MASKS_PRE), "satellite.pre_fire_scene set"),
+         produces=(P.S2_STACK, P.S2_MASKS), satellite_dependent=True,
+         # not made when every pre-fire scene is misaligned (said as a notice)
+         produces_when=dict.fromkeys(_PRE_FIRE, "satellite.pre_fire set"), may_produce=_PRE_FIRE,
          description="Sentinel-2 scene -> band stack + masks on the AOI grid"),
     Step("fire_products", f"{_STEPS}:run_fire_products", section="satellite", needs=(P.S2_STACK,),
          optional=(P.S2_MASKS, P.S2_STACK_PRE), input_files=_fire_inputs, satellite_dependent=True,

@@ -3,17 +3,23 @@
 
 from __future__ import annotations
 
+import logging
+import math
+from datetime import datetime
 from pathlib import Path
 
 from geofire import products as P
 from geofire.fire.products import FireParams, compute_fire_products, write_summary, write_vectors
 from geofire.fire.validation import score_against_reference
 from geofire.sentinel2.ingest import ingest
+from geofire.sentinel2.prefire import MAX_SHIFT_PX, composite_pre_fire, find_pre_fire, measure_alignment
 from geofire.sentinel2.readers import SceneSource, open_source
 from geofire.stages.contract import StepContext
 from geofire.stages.satellite import Config
 
 __all__ = ["run_satellite", "run_fire_products", "fire_params"]
+
+log = logging.getLogger(__name__)
 
 
 def _open(path: Path, cfg: Config) -> SceneSource:
@@ -22,26 +28,76 @@ def _open(path: Path, cfg: Config) -> SceneSource:
 
 
 def run_satellite(ctx: StepContext[Config]) -> dict[str, Path]:
-    """Step ``satellite``: the scene (and pre-fire scene) onto the AOI grid."""
+    """Step ``satellite``: the scene (and the pre-fire composite) onto the AOI grid."""
     cfg = ctx.config
     grid = ctx.grid()
-    extra = {"SYNTHETIC": "yes"} if ctx.synthetic else {}
-    out: dict[str, Path] = {}
-    # (product suffix, scene, bands): the pre-fire stack keeps every band it has
-    scenes = [("", cfg.scene, cfg.bands)]
-    if cfg.pre_fire_scene is not None:
-        scenes.append(("_pre", cfg.pre_fire_scene, None))
-    for suffix, scene, bands in scenes:
-        src = _open(scene, cfg)
+    src = _open(cfg.scene, cfg)
+    for note in src.notes:
+        ctx.warn(note, kind="input")
+    ctx.progress(f"reading {src.kind} scene {Path(cfg.scene).name} ({', '.join(src.band_names)})")
+    stack, masks = ctx.path("work/s2_stack.tif"), ctx.path("work/s2_masks.tif")
+    ingest(src, grid, stack, masks, bands=cfg.bands, block=cfg.block_size, resampling=cfg.resampling,
+           progress=ctx.progress, extra_tags=_extra_tags(ctx))
+    out = {P.S2_STACK: stack, P.S2_MASKS: masks}
+    if cfg.pre_fire is not None:
+        out.update(_pre_fire(ctx, stack, src.info.sensing_time))
+    return out
+
+
+def _extra_tags(ctx: StepContext[Config]) -> dict[str, str]:
+    return {"SYNTHETIC": "yes"} if ctx.synthetic else {}
+
+
+def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | None) -> dict[str, Path]:
+    """The pre-fire composite: each candidate onto the grid, those misaligned with the post-fire
+    scene left out (said), then per pixel the latest clear view."""
+    cfg = ctx.config
+    assert cfg.pre_fire is not None
+    grid = ctx.grid()
+    cands = find_pre_fire(cfg.scene, cfg.pre_fire, post_time=post_time, max_age_days=cfg.pre_fire_max_age_days)
+    if len(cands) > cfg.pre_fire_max_scenes:
+        log.info("pre-fire: using the newest %d of %d candidates", cfg.pre_fire_max_scenes, len(cands))
+        cands = cands[:cfg.pre_fire_max_scenes]
+    staged: list[tuple[Path, Path, datetime | None]] = []
+    for k, cand in enumerate(cands):
+        src = open_source(cand.path, band_names=cfg.band_names, dn_scale=cfg.dn_scale, dn_offset=cfg.dn_offset,
+                          item_id=cand.item_id)
         for note in src.notes:
-            ctx.warn(note, kind="input")
-        if not suffix:
-            ctx.progress(f"reading {src.kind} scene {Path(scene).name} ({', '.join(src.band_names)})")
-        stack, masks = ctx.path(f"work/s2_stack{suffix}.tif"), ctx.path(f"work/s2_masks{suffix}.tif")
-        ingest(src, grid, stack, masks, bands=bands, block=cfg.block_size, resampling=cfg.resampling,
-               progress=ctx.progress, extra_tags=extra)
-        out[P.S2_STACK + suffix] = stack
-        out[P.S2_MASKS + suffix] = masks
+            if not src.info.time_guessed or note != src.info.time_note:  # a pre-fire date without its hour is enough
+                ctx.warn(f"pre-fire {note}", kind="input")
+        ctx.progress(f"reading pre-fire scene {cand.label} ({', '.join(src.band_names)})")
+        st, ms = ctx.path(f"work/pre_fire_{k}_stack.tif"), ctx.path(f"work/pre_fire_{k}_masks.tif")
+        ingest(src, grid, st, ms, block=cfg.block_size, resampling=cfg.resampling, progress=ctx.progress,
+               extra_tags=_extra_tags(ctx))
+        dy, dx, match = measure_alignment(st, post_stack)
+        off = math.hypot(dy, dx)
+        log.info("pre-fire %s: offset %.2f, %.2f px (match %.2f)", cand.label, dy, dx, match)
+        if off > MAX_SHIFT_PX and match > 0.2:
+            ctx.warn(f"pre-fire scene {cand.label} is offset from the post-fire scene by {dy:+.1f} rows, {dx:+.1f} "
+                     f"columns ({off * ctx.settings.resolution_m:.0f} m): left out of the change detection, "
+                     "since differencing misaligned scenes maps every edge as change. Check the two scenes' "
+                     "georeferencing (a different processing level or a hand-made export?)", kind="skipped")
+            st.unlink(missing_ok=True)
+            ms.unlink(missing_ok=True)
+            continue
+        staged.append((st, ms, src.info.sensing_time or cand.sensing_time))
+    if not staged:
+        ctx.warn("no usable pre-fire scene: the burned area uses the single-image method", kind="skipped")
+        return {}
+    out = {P.S2_STACK_PRE: ctx.path("work/s2_stack_pre.tif"), P.S2_MASKS_PRE: ctx.path("work/s2_masks_pre.tif"),
+           P.PRE_FIRE_DATE: ctx.path("rasters/pre_fire_date.tif")}
+    try:
+        comp = composite_pre_fire(staged, grid, out[P.S2_STACK_PRE], out[P.S2_MASKS_PRE], out[P.PRE_FIRE_DATE],
+                                  block=cfg.block_size, progress=ctx.progress)
+    finally:
+        for st, ms, _ in staged:
+            st.unlink(missing_ok=True)
+            ms.unlink(missing_ok=True)
+    ctx.progress("pre-fire view: " + ", ".join(f"{d} {f:.0%}" for d, f in comp.dates.items()))
+    if comp.unfilled > 0.01:
+        ctx.warn(f"{comp.unfilled:.0%} of the grid has no clear pre-fire view in the {len(staged)} pre-fire "
+                 "scene(s) (cloud, shadow or no data there): the change detection leaves it unobserved",
+                 kind="partial")
     return out
 
 

@@ -172,9 +172,13 @@ def check_resources(workflow: Any, *, out_root: str | os.PathLike[str] | None = 
     sat = getattr(workflow, "satellite", None)
     if sat is not None:
         bands = _stack_bands(sat)
-        scenes = 2 if getattr(sat, "pre_fire_scene", None) is not None else 1
+        pre = getattr(sat, "pre_fire", None)
+        # each pre-fire scene is staged, then their composite
+        n_pre = 0 if pre is None else len(pre) if isinstance(pre, list) else \
+            int(getattr(sat, "pre_fire_max_scenes", 4)) if pre == "auto" else 1
+        scenes = 1 + (n_pre + 1 if n_pre else 0)
         staging.append((f"satellite stack ({cols} x {rows} pixels x {bands} bands x 4 bytes + masks"
-                        f"{', twice with the pre-fire scene' if scenes == 2 else ''})",
+                        f"{f', {scenes} times with the pre-fire scenes and their composite' if n_pre else ''})",
                         scenes * pixels * (bands * 4 + 1)))
     roads = getattr(workflow, "roads", None)
     if roads is not None and getattr(roads, "ortho", None) is not None:

@@ -1,0 +1,143 @@
+"""The pre-fire view: candidates, alignment check and the per-pixel latest-clear composite,
+on the real Slovenia L1C scenes (five passes over one place, no fire)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+from rasterio.transform import Affine
+
+from geofire.cli.main import main
+from geofire.errors import InputDataError
+from geofire.grid import GeoGrid
+from geofire.sentinel2.ingest import BlockWriter
+from geofire.sentinel2.prefire import composite_pre_fire, estimate_shift, find_pre_fire
+from geofire.sentinel2.stack import MASK_CLEAR, MASK_CLOUD
+
+DATA = Path(__file__).parent / "data" / "sentinel2" / "slovenia-L1C-no-fire"
+
+
+def _band(scene: int, name: str = "B08") -> np.ndarray:
+    with rasterio.open(DATA / f"DERIVED_slovenia_L1C_scene{scene}.tif") as ds:
+        return ds.read(list(ds.descriptions).index(name) + 1).astype("float32") / 10000.0
+
+
+def test_phase_correlation_finds_a_shift_of_real_scenes_and_none_between_real_dates():
+    a = _band(0)
+    dy, dx, match = estimate_shift(a[10:90, 10:90], a[13:93, 8:88])  # content moved 3 rows up, 2 columns right
+    assert (round(dy), round(dx)) == (3, -2) and match > 0.5
+    # real clear passes over the same place are co-registered to under a pixel (scenes 0 and 1
+    # are cloudy and hazy: they share little structure with the others, and say so)
+    for i, k in ((2, 3), (3, 4)):
+        dy, dx, match = estimate_shift(_band(i), _band(k))
+        assert np.hypot(dy, dx) < 1.0 and match > 0.5, (i, k, dy, dx, match)
+    assert estimate_shift(_band(0), _band(3))[2] < 0.2
+
+
+def _stack(tmp: Path, name: str, grid: GeoGrid, nir: float, mask: np.ndarray) -> tuple[Path, Path]:
+    st, ms = tmp / f"{name}_stack.tif", tmp / f"{name}_masks.tif"
+    with BlockWriter(st, grid, count=2, descriptions=["B08", "B12"], cog=False) as w:
+        w.write(np.full(grid.shape, nir, "float32"), rasterio.windows.Window(0, 0, grid.width, grid.height), band=1)
+        w.write(np.full(grid.shape, 0.1, "float32"), rasterio.windows.Window(0, 0, grid.width, grid.height), band=2)
+    with BlockWriter(ms, grid, dtype="uint8", cog=False) as w:
+        w.write(mask.astype("uint8"), rasterio.windows.Window(0, 0, grid.width, grid.height), band=1)
+    return st, ms
+
+
+def test_composite_takes_the_latest_clear_pixel_and_records_its_date(tmp_path):
+    grid = GeoGrid(30, 20, Affine(10, 0, 500000, 0, -10, 5000000), "EPSG:32633")
+    cloudy_left = np.full(grid.shape, MASK_CLEAR, "uint8")
+    cloudy_left[:, :10] = MASK_CLOUD
+    cloudy_top = np.full(grid.shape, MASK_CLEAR, "uint8")
+    cloudy_top[:5] = MASK_CLOUD
+    newest = _stack(tmp_path, "new", grid, 0.30, cloudy_left)
+    older = _stack(tmp_path, "old", grid, 0.40, cloudy_top)
+    t_new, t_old = datetime(2020, 8, 1, tzinfo=UTC), datetime(2020, 7, 20, tzinfo=UTC)
+    out = [tmp_path / n for n in ("pre.tif", "pre_masks.tif", "pre_date.tif")]
+    comp = composite_pre_fire([(*newest, t_new), (*older, t_old)], grid, *out, block=16)
+    with rasterio.open(out[0]) as ds:
+        nir = ds.read(1)
+    with rasterio.open(out[2]) as ds:
+        when = ds.read(1)
+    assert np.allclose(nir[:, 10:], 0.30) and np.allclose(nir[5:, :10], 0.40)
+    assert np.isnan(nir[:5, :10]).all()  # cloudy in both: nobody saw it
+    assert (when[:, 10:] == 20200801).all() and (when[5:, :10] == 20200720).all() and (when[:5, :10] == 0).all()
+    assert comp.dates == {"2020-08-01": round(20 * 20 / 600, 4), "2020-07-20": round(15 * 10 / 600, 4)}
+    assert comp.unfilled == pytest.approx(50 / 600, abs=1e-4)
+
+
+#: scene -> the date its file is given (assumed: the files carry none); scene 3 is the post-fire one
+DATES = {0: "20150711", 1: "20150715", 4: "20150719", 2: "20150723", 3: "20150727"}
+
+
+def _dated_folder(tmp: Path, shift_px: int = 0) -> Path:
+    """The five real scenes as dated files of one folder."""
+    folder = tmp / "passes"
+    folder.mkdir()
+    for k, date in DATES.items():
+        dst = folder / f"S2_{date}_slovenia.tif"
+        shutil.copy(DATA / f"DERIVED_slovenia_L1C_scene{k}.tif", dst)
+        if shift_px and k == 2:  # a hand-made export that lost its georeferencing by a few pixels
+            with rasterio.open(dst, "r+") as ds:
+                t = ds.transform
+                ds.transform = Affine(t.a, t.b, t.c + shift_px * t.a, t.d, t.e, t.f)
+    return folder
+
+
+def test_find_pre_fire_auto_lists_earlier_scenes_newest_first_and_refuses_a_late_one(tmp_path):
+    folder = _dated_folder(tmp_path)
+    post = folder / "S2_20150723_slovenia.tif"
+    t_post = datetime(2015, 7, 23, tzinfo=UTC)
+    cands = find_pre_fire(post, "auto", post_time=t_post, max_age_days=30)
+    assert [c.path.name for c in cands] == ["S2_20150719_slovenia.tif", "S2_20150715_slovenia.tif",
+                                            "S2_20150711_slovenia.tif"]
+    assert [c.path.name for c in find_pre_fire(post, "auto", post_time=t_post, max_age_days=9)] == [
+        "S2_20150719_slovenia.tif", "S2_20150715_slovenia.tif"]
+    with pytest.raises(InputDataError, match="sensed at or after the post-fire scene"):
+        find_pre_fire(post, folder / "S2_20150727_slovenia.tif", post_time=t_post, max_age_days=30)
+    with pytest.raises(InputDataError, match="found no scene"):
+        find_pre_fire(folder / "S2_20150711_slovenia.tif", "auto", post_time=datetime(2015, 7, 11, tzinfo=UTC),
+                      max_age_days=30)
+
+
+def _aoi(tmp: Path) -> Path:
+    with rasterio.open(DATA / "DERIVED_slovenia_L1C_scene0.tif") as ds:
+        b = ds.bounds
+        crs = ds.crs.to_string()
+    ring = [[b.left + 60, b.bottom + 60], [b.right - 60, b.bottom + 60], [b.right - 60, b.top - 60],
+            [b.left + 60, b.top - 60], [b.left + 60, b.bottom + 60]]
+    p = tmp / "aoi.geojson"
+    p.write_text(json.dumps({"type": "FeatureCollection",
+                             "crs": {"type": "name", "properties": {"name": crs}},
+                             "features": [{"type": "Feature", "properties": {},
+                                           "geometry": {"type": "Polygon", "coordinates": [ring]}}]}))
+    return p
+
+
+def test_pre_fire_auto_end_to_end_leaves_a_misaligned_pass_out_and_says_so(tmp_path, capsys):
+    folder = _dated_folder(tmp_path, shift_px=3)
+    wf = tmp_path / "w.yaml"
+    wf.write_text(f"name: prepost\naoi: {_aoi(tmp_path)}\ncrs: EPSG:32633\nreference_time: 2015-07-27T12:00:00Z\n"
+                  f"resolution_m: 10\nmargin_m: 0\nsatellite:\n  scene: {folder / 'S2_20150727_slovenia.tif'}\n"
+                  "  pre_fire: auto\n  pre_fire_max_scenes: 3\n  active_fire: {enabled: false}\n")
+    out = tmp_path / "out"
+    assert main(["-q", "run", str(wf), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "S2_20150723_slovenia.tif is offset from the post-fire scene by" in err and "-2.5 columns" in err
+    assert "left out of the change detection" in err
+    summary = json.loads((out / "latest/work/fire_summary.json").read_text())
+    assert summary["burned_area"]["method"] == "dnbr"
+    with rasterio.open(out / "latest/rasters/pre_fire_date.tif") as ds:
+        dates = set(np.unique(ds.read(1)).tolist())
+    assert 20150723 not in dates and 20150719 in dates
+    assert dates <= {0, 20150719, 20150715, 20150711}
+    assert (out / "latest/rasters/dnbr.tif").exists()
+    # two clear summer passes of an unburned landscape: no change to call burned
+    with rasterio.open(out / "latest/rasters/burned_area.tif") as ds:
+        assert (ds.read(1) == 1).sum() == 0
