@@ -32,6 +32,7 @@ __all__ = [
     "atomic_output",
     "cog_copy",
     "read_to_grid",
+    "reading_pixels",
     "reproject_array",
     "sample_along_line",
     "write_raster",
@@ -308,6 +309,36 @@ def open_raster(path: str | os.PathLike[str], **kwargs: Any) -> Any:
 
 
 @contextmanager
+def reading_pixels(path: str | os.PathLike[str]) -> Iterator[None]:
+    """Report GDAL failing to read or warp the pixels of ``path`` (a truncated or corrupt file:
+    GDAL says only "Chunk and warp failed" or "Read failed") as an error naming the file, GDAL's
+    own reason and what to do.
+
+    Parameters
+    ----------
+    path
+        The raster file being read inside the ``with`` block.
+
+    Raises
+    ------
+    InputDataError
+        If reading or warping its pixels fails inside the block.
+    """
+    try:
+        yield
+    except rasterio.errors.RasterioError as exc:
+        reason, cur, depth = str(exc), exc.__cause__ or exc.__context__, 0
+        while cur is not None and depth < 16:  # GDAL's first complaint, last in the chain, says why
+            reason = str(cur.args[-1]) if cur.args else str(cur)
+            cur, depth = cur.__cause__ or cur.__context__, depth + 1
+        p = os.fspath(path)
+        raise InputDataError(
+            f"{p}: cannot read its pixels ({reason}): the file is truncated or corrupt (an interrupted "
+            f"download or copy?). Copy or export it again (`gdalinfo -checksum {p}` reads every pixel), "
+            "then run again") from exc
+
+
+@contextmanager
 def atomic_output(path: str | os.PathLike[str], suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path in the same folder; on success it replaces ``path`` atomically,
     on failure it is removed and ``path`` (if any) is left untouched."""
@@ -513,11 +544,11 @@ def read_to_grid(
     Raises
     ------
     InputDataError
-        If the file is missing or not a raster.
+        If the file is missing, not a raster, or truncated or corrupt (:func:`reading_pixels`).
     """
     if isinstance(resampling, str):
         resampling = Resampling[resampling]
-    with open_raster(path) as ds:
+    with open_raster(path) as ds, reading_pixels(path):
         idx = list(bands) if bands else list(range(1, ds.count + 1))
         out = np.full((len(idx), *grid.shape), np.nan if np.dtype(dtype).kind == "f" else 0, dtype=dtype)
         for k, b in enumerate(idx):

@@ -230,14 +230,14 @@ def dem_elevation(dem_path: str | os.PathLike[str], crs: Any,
     Raises
     ------
     InputDataError
-        If the file is not a raster or does not overlap ``bounds``.
+        If the file is not a raster, is truncated or corrupt, or does not overlap ``bounds``.
     """
     from pyproj import CRS, Transformer
 
-    from geofire.grid import GeoGrid, open_raster
+    from geofire.grid import GeoGrid, open_raster, reading_pixels
 
     src = CRS.from_user_input(crs)
-    with open_raster(dem_path) as ds:
+    with open_raster(dem_path) as ds, reading_pixels(dem_path):
         full = GeoGrid.from_dataset(ds)
         tr = Transformer.from_crs(src, full.crs, always_xy=True) if full.crs != src else None
         b = tr.transform_bounds(*bounds, densify_pts=21) if tr is not None else bounds
