@@ -84,6 +84,17 @@ def test_layers_mapping_and_foreign_members():
         to_rfc7946(a, foreign_members={"crs": "x"})
 
 
+def test_feature_ids_from_a_field_or_the_layer_and_row():
+    a = gpd.GeoDataFrame({"name": ["x", None]}, geometry=[Point(640000, 3302000), Point(640100, 3302100)], crs=UTM48)
+    b = gpd.GeoDataFrame({"name": ["y"]}, geometry=[Point(640200, 3302000)], crs=UTM48)
+    assert ["id" in f for f in to_rfc7946({"a": a, "b": b})["features"]] == [False] * 3
+    fc = to_rfc7946({"a": a, "b": b}, index_ids=True)
+    assert [f["id"] for f in fc["features"]] == ["a.1", "a.2", "b.1"]
+    assert [f["id"] for f in to_rfc7946(a, index_ids=True)["features"]] == ["1", "2"]
+    assert [f["id"] for f in to_rfc7946({"a": a}, id_field="name", index_ids=True)["features"]] == ["x", "a.2"]
+    assert validate_geojson(fc) == []
+
+
 def test_iso_utc_converts_zones():
     t = datetime(2022, 8, 24, 14, 0, tzinfo=UTC).astimezone()  # any local zone
     assert iso_utc(t) == "2022-08-24T14:00:00Z"

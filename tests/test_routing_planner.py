@@ -203,20 +203,23 @@ def test_replanning_with_a_newer_raster():
 
 
 def test_outputs_geojson_and_gpkg(tmp_path):
+    from geofire.export.geojson import write_geojson
     from geofire.routing.output import (
         plot_routes,
+        routes_frame,
         routing_layers,
-        write_routes_geojson,
         write_routing_gpkg,
     )
 
     pl = _planner()
     shelters = [pt("C", pid="C")]
     results = pl.route_many([pt("A", pid="a"), Place("b", X0 + 1500, Y0 + 5)], shelters, k=2)
-    p = write_routes_geojson(tmp_path / "routes.geojson", results, pl.csr.crs, REF)
+    p = write_geojson(routes_frame(results, pl.csr.crs, REF), tmp_path / "routes.geojson", id_field="route_id")
     fc = json.loads(p.read_text())
     assert fc["type"] == "FeatureCollection" and "crs" not in fc
     f = fc["features"][0]
+    props = [g["properties"] for g in fc["features"]]
+    assert [g["id"] for g in fc["features"]] == [f"{q['start_id']}/{q['mode']}/{q['rank']}" for q in props]
     assert f["geometry"]["type"] == "LineString"
     lon, lat = f["geometry"]["coordinates"][0]
     assert 150 < lon < 155 and -31 < lat < -29  # EPSG:32756 near 153E, 29.5S

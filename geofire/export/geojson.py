@@ -13,8 +13,9 @@ RFC 7946 (Butler et al., 2016, https://www.rfc-editor.org/rfc/rfc7946) asks of a
 
 Times are not in the RFC; geofire writes them as ISO 8601 UTC strings ending in ``Z``.
 
-The writer is shared: the routing step writes ``routes.geojson`` with :func:`write_geojson`, the
-export step writes ``fire.geojson``.
+The writer is shared: the routing step writes ``routes.geojson`` with :func:`write_geojson`
+(feature ids ``<start>/<mode>/<rank>``), the export step writes ``fire.geojson`` (feature ids
+``<layer>.<n>``).
 """
 
 from __future__ import annotations
@@ -185,7 +186,7 @@ def _bboxes(geoms: np.ndarray) -> list[list[float] | None]:
 
 
 def _collection_text(data: Any, *, precision: int, layer_property: str, id_field: str | None,
-                     foreign_members: Mapping[str, Any] | None) -> tuple[str, int]:
+                     foreign_members: Mapping[str, Any] | None, index_ids: bool = False) -> tuple[str, int]:
     if not 0 <= int(precision) <= MAX_DECIMALS:
         raise ValueError(f"precision must be 0..{MAX_DECIMALS} decimals, got {precision}")
     layers: list[tuple[str | None, Any]]
@@ -209,13 +210,15 @@ def _collection_text(data: Any, *, precision: int, layer_property: str, id_field
         boxes = _bboxes(geoms)
         cols = [c for c in geo.columns if c != geo.geometry.name]
         records = geo[cols].to_dict(orient="records") if cols else [{} for _ in range(len(geo))]
-        for rec, gt, bb in zip(records, texts, boxes, strict=True):
+        for n, (rec, gt, bb) in enumerate(zip(records, texts, boxes, strict=True), start=1):
             props = {str(k): _json_value(v) for k, v in rec.items()}
             if name is not None:
                 props = {layer_property: name, **props}
             parts = ['{"type":"Feature"']
             if id_field is not None and props.get(id_field) is not None:
                 parts.append(f'"id":{dumps(props[id_field])}')
+            elif index_ids:
+                parts.append(f'"id":{dumps(f"{name}.{n}" if name is not None else str(n))}')
             if bb is not None:
                 parts.append(f'"bbox":{dumps(bb)}')
             parts.append(f'"geometry":{gt if gt is not None else "null"}')
@@ -236,6 +239,7 @@ def to_rfc7946(
     layer_property: str = "layer",
     id_field: str | None = None,
     foreign_members: Mapping[str, Any] | None = None,
+    index_ids: bool = False,
 ) -> dict[str, Any]:
     """Build an RFC 7946 FeatureCollection (a dict) from a GeoDataFrame, or from a mapping
     ``{layer_name: GeoDataFrame}`` whose features get a ``layer_property`` naming their layer.
@@ -243,10 +247,13 @@ def to_rfc7946(
     Coordinates are reprojected to CRS84 and rounded to ``precision`` decimals (at most 7),
     polygon exteriors made counter-clockwise and holes clockwise; properties become plain JSON
     (datetimes as ISO UTC strings, NaN as null); the collection and each feature get a ``bbox``.
-    ``foreign_members`` are extra top-level members (e.g. ``{"synthetic": True}``).
+    ``foreign_members`` are extra top-level members (e.g. ``{"synthetic": True}``). A feature's
+    ``id`` is its ``id_field`` property; without one, and with ``index_ids``, it is
+    ``<layer>.<n>`` (``<n>`` for a single frame), n counting from 1 in the frame's row order, so
+    the same data gives the same ids in every run.
     """
     text, _ = _collection_text(data, precision=precision, layer_property=layer_property, id_field=id_field,
-                               foreign_members=foreign_members)
+                               foreign_members=foreign_members, index_ids=index_ids)
     return json.loads(text)
 
 
@@ -259,6 +266,7 @@ def write_geojson(
     id_field: str | None = None,
     foreign_members: Mapping[str, Any] | None = None,
     validate: bool = True,
+    index_ids: bool = False,
 ) -> Path:
     """Write ``data`` (a GeoDataFrame with a CRS, or ``{layer: GeoDataFrame}``) as RFC 7946
     GeoJSON, atomically. See :func:`to_rfc7946` for what is done to the data.
@@ -267,7 +275,7 @@ def write_geojson(
     ``path`` (a failure is a bug in geofire, raised as ``AssertionError``).
     """
     text, n = _collection_text(data, precision=precision, layer_property=layer_property, id_field=id_field,
-                               foreign_members=foreign_members)
+                               foreign_members=foreign_members, index_ids=index_ids)
     if validate:
         problems = validate_geojson(text, max_decimals=precision)
         if problems:

@@ -293,7 +293,8 @@ def _export_geojson(ex: _Export, layers: Mapping[str, Any]) -> None:
     fire_layers = {n: layers[n] for n in FIRE_GEOJSON_LAYERS if n in layers}
     if ex.opts.geojson and fire_layers:
         ex.out["fire_geojson"] = gj.write_geojson(fire_layers, ex.run / "fire.geojson",
-                                                  precision=ex.opts.geojson_precision, foreign_members=meta)
+                                                  precision=ex.opts.geojson_precision, foreign_members=meta,
+                                                  index_ids=True)
     for f in ("fire.geojson", "routes.geojson"):
         p = ex.run / f
         if p.exists():

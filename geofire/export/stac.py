@@ -15,8 +15,8 @@ raster asset describes its grid with the projection extension v2 (``proj:code``,
 ``proj:transform``, ``proj:bbox``; the item repeats ``proj:code`` when all rasters share it)
 and its bands twice: as STAC 1.1 common ``bands`` and as the raster extension's
 ``raster:bands`` (data type, nodata, unit, resolution, statistics), both written through
-pystac's extension API where it has one, so readers of either convention (stackstac, odc-stac,
-QGIS) open the rasters without being told the CRS. The AOI catalog is rebuilt from the run
+pystac's extension API where it has one, so readers of either convention need not be told
+the CRS or the data type. The AOI catalog is rebuilt from the run
 folders that have a ``catalog.json`` each time, so it lists every exported run and nothing else.
 """
 

@@ -1,5 +1,7 @@
-"""Routing outputs: ``routes.geojson`` (RFC 7946), the ``routes``/``shelters``/``trigger_points``
-GeoPackage layers and a PNG quicklook of the routes over the fire arrival raster."""
+"""Routing outputs: the routes as a frame (``routes.geojson`` is it, written by the RFC 7946
+writer :func:`geofire.export.geojson.write_geojson` in the routing step), the
+``routes``/``shelters``/``trigger_points`` GeoPackage layers and a PNG quicklook of the routes
+over the fire arrival raster."""
 
 from __future__ import annotations
 
@@ -18,8 +20,7 @@ from geofire import layers as L
 from geofire.grid import GeoGrid, atomic_output
 from geofire.routing.evacuation import EvacuationResult, Place, RoutePlanner
 
-__all__ = ["routes_geojson", "write_routes_geojson", "routing_layers", "write_routing_gpkg",
-           "plot_routes"]
+__all__ = ["route_id", "routes_frame", "routing_layers", "write_routing_gpkg", "plot_routes"]
 
 log = logging.getLogger(__name__)
 
@@ -54,43 +55,43 @@ def _route_props(r: Any, ref: datetime) -> dict[str, Any]:
     }
 
 
-def routes_geojson(results: Sequence[EvacuationResult], crs: Any, reference_time: datetime) -> dict[str, Any]:
-    """RFC 7946 FeatureCollection (lon/lat WGS 84, 7 decimals) with one Feature per route.
-    ``vertex_times_s``: for each vertex, seconds since ``reference_time`` (the clock of the
-    fire arrival raster)."""
-    from pyproj import Transformer
+def route_id(r: Any) -> str:
+    """The stable identifier of a route: ``<start id>/<mode>/<rank>`` (the same start, mode and
+    rank name the same feature in every run and file)."""
+    return f"{r.start_id}/{r.mode}/{r.rank}"
 
-    tr = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
-    feats: list[dict[str, Any]] = []
+
+def routes_frame(results: Sequence[EvacuationResult], crs: Any, reference_time: datetime) -> Any:
+    """One row per route in the graph CRS: ``route_id``, :data:`ROUTE_FIELDS` and
+    ``vertex_times_s`` (for each vertex, seconds since ``reference_time``, the clock of the fire
+    arrival raster). An empty frame keeps the full schema.
+
+    Parameters
+    ----------
+    results : sequence of EvacuationResult
+        The planner's results.
+    crs : Any
+        The graph CRS (of the route geometries).
+    reference_time : datetime
+        The workflow's reference time (UTC).
+
+    Returns
+    -------
+    geopandas.GeoDataFrame
+        The routes; ``routes.geojson`` is this frame written by the RFC 7946 writer.
+    """
+    import geopandas as gpd
+
+    rows = []
+    geoms = []
     for res in results:
         for r in res.routes:
-            c = np.asarray(r.geometry.coords)
-            lon, lat = tr.transform(c[:, 0], c[:, 1])
-            props = _route_props(r, reference_time)
-            props["vertex_times_s"] = [round(t, 2) for t in r.vertex_times_s]
-            feats.append({
-                "type": "Feature",
-                "geometry": {"type": "LineString",
-                             "coordinates": [[round(float(a), 7), round(float(b), 7)]
-                                             for a, b in zip(lon, lat, strict=True)]},
-                "properties": props,
-            })
-    bbox = None
-    if feats:
-        allc = np.array([p for f in feats for p in f["geometry"]["coordinates"]])
-        bbox = [float(allc[:, 0].min()), float(allc[:, 1].min()), float(allc[:, 0].max()), float(allc[:, 1].max())]
-    out: dict[str, Any] = {"type": "FeatureCollection", "features": feats}
-    if bbox:
-        out["bbox"] = bbox
-    return out
-
-
-def write_routes_geojson(path: str | os.PathLike[str], results: Sequence[EvacuationResult], crs: Any,
-                         reference_time: datetime) -> Path:
-    fc = routes_geojson(results, crs, reference_time)
-    with atomic_output(path) as tmp:
-        tmp.write_text(json.dumps(fc, allow_nan=False))
-    return Path(path)
+            rows.append({"route_id": route_id(r), **_route_props(r, reference_time),
+                         "vertex_times_s": [round(t, 2) for t in r.vertex_times_s]})
+            geoms.append(r.geometry)
+    if rows:
+        return gpd.GeoDataFrame(rows, geometry=geoms, crs=crs)
+    return gpd.GeoDataFrame({k: [] for k in ("route_id", *ROUTE_FIELDS, "vertex_times_s")}, geometry=[], crs=crs)
 
 
 def routing_layers(planner: RoutePlanner, results: Sequence[EvacuationResult], shelters: Sequence[Place],
@@ -101,18 +102,9 @@ def routing_layers(planner: RoutePlanner, results: Sequence[EvacuationResult], s
     import shapely
 
     crs = planner.csr.crs
-    rows = []
-    geoms = []
-    for res in results:
-        for r in res.routes:
-            p = _route_props(r, reference_time)
-            p["vertex_times_s"] = json.dumps([round(t, 2) for t in r.vertex_times_s])
-            rows.append(p)
-            geoms.append(r.geometry)
     # an empty layer keeps the full schema, so QGIS styles and joins see the same fields
-    columns = [*ROUTE_FIELDS, "vertex_times_s"]
-    routes = gpd.GeoDataFrame(rows, geometry=geoms, crs=crs) if rows else gpd.GeoDataFrame(
-        {k: [] for k in columns}, geometry=[], crs=crs)
+    routes = routes_frame(results, crs, reference_time)
+    routes["vertex_times_s"] = [json.dumps(v) for v in routes["vertex_times_s"]]
 
     best: dict[str, list[str]] = {s.id: [] for s in shelters}
     for res in results:

@@ -12,6 +12,7 @@ from pyproj import CRS, Transformer
 
 from geofire import products as P
 from geofire.errors import ConfigError, InputDataError
+from geofire.export.geojson import write_geojson
 from geofire.jsonio import write_json
 from geofire.roads.graph_io import read_graph
 from geofire.roads.vector import graph_from_vectors
@@ -20,8 +21,8 @@ from geofire.routing.evacuation import EvacuationResult, Place, RoutePlanner, Tr
 from geofire.routing.fire_arrival import point_arrival_s, read_arrival_minutes
 from geofire.routing.output import (
     plot_routes,
+    routes_frame,
     routing_layers,
-    write_routes_geojson,
     write_routing_gpkg,
 )
 from geofire.routing.wording import Clock, clock_for
@@ -326,7 +327,8 @@ def run_routing(ctx: StepContext[Config]) -> dict[str, Path]:
             ctx.warn(f"{who}: {text}", kind="trapped")
 
     out: dict[str, Path] = {}
-    out[P.ROUTES_GEOJSON] = write_routes_geojson(ctx.path("routes.geojson"), results, gcrs, ref)
+    out[P.ROUTES_GEOJSON] = write_geojson(routes_frame(results, gcrs, ref), ctx.path("routes.geojson"),
+                                          id_field="route_id")
     layers = routing_layers(planner, results, shelters, ref, trigger=(lat, nxt, idx))
     out[P.ROUTING_VECTORS] = write_routing_gpkg(ctx.path("work/routing.gpkg"), layers)
     out[P.ROUTING_SUMMARY] = write_json(ctx.path("work/routing_summary.json"),
