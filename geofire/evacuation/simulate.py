@@ -1,0 +1,528 @@
+"""One traffic simulation of an evacuation against the fire, run by Eclipse SUMO (libsumo).
+
+The road network, the vehicles and the fire's closing times are plain data
+(:class:`SimNetwork`, :class:`Trip`, :class:`TrafficParams`); :func:`simulate` writes them as
+SUMO plain XML, builds the network with ``netconvert``, and steps the simulation in-process
+with ``libsumo``:
+
+* every vehicle drives to the nearest *open* shelter by current travel time: the shelters are
+  the sink edges of one SUMO traffic assignment zone (TAZ), and the rerouting device
+  re-plans every ``reroute_period_s`` against the measured travel times;
+* a road **closes** at its fire arrival minus the safety margin: its lanes are closed to cars,
+  so no vehicle enters it any more and the routers go around it (or a vehicle waits at the
+  closed road when no way round exists);
+* a vehicle still **on** a road when the fire reaches it, or still waiting at home / at the
+  entry of its first road when the fire reaches that road, is counted **caught** and taken out
+  of the simulation;
+* a shelter with a capacity closes its entry once that many vehicles have arrived.
+
+Every vehicle ends ``safe`` (entered a shelter), ``caught`` or ``travelling`` (still on the road
+or not yet able to enter it at the end of the simulated window): nothing is lost
+(:attr:`SimResult.counts`).
+
+SUMO: Lopez et al. (2018), "Microscopic Traffic Simulation using SUMO", IEEE ITSC 2018,
+doi:10.1109/ITSC.2018.8569938. Car following: Krauss (1998), DLR report 98-08. The lane
+capacity this gives is ``1 / (tau + (length + min_gap) / v)`` vehicles per second
+(:func:`lane_capacity_vps`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import subprocess
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+from geofire.errors import InputDataError
+
+__all__ = ["SimLink", "SimNetwork", "Trip", "SinkSpec", "TrafficParams", "SimResult", "LoadRow",
+           "simulate", "lane_capacity_vps", "SINK_PREFIX"]
+
+log = logging.getLogger(__name__)
+
+#: Edge-id prefix of the connector from a shelter's node into its sink (one per shelter).
+SINK_PREFIX = "shelter:"
+_VCLASS = "passenger"
+_TAZ = "shelters"
+
+
+@dataclass(frozen=True)
+class SimLink:
+    """One directed road of the simulator's network.
+
+    Attributes
+    ----------
+    id
+        Edge id (unique, no spaces).
+    u, v
+        From / to node ids.
+    length_m
+        Length, m.
+    speed_mps
+        Free-flow speed, m/s.
+    lanes
+        Lanes in this direction.
+    shape
+        Vertices (x, y) in the map CRS from ``u`` to ``v``, or empty for a straight line.
+    close_s
+        When the road closes to new vehicles (fire arrival - safety margin), s since the
+        reference time; ``inf`` = never.
+    burn_s
+        When the fire reaches it (vehicles on it then are caught), s; ``inf`` = never.
+    """
+
+    id: str
+    u: str
+    v: str
+    length_m: float
+    speed_mps: float
+    lanes: int = 1
+    shape: tuple[tuple[float, float], ...] = ()
+    close_s: float = math.inf
+    burn_s: float = math.inf
+
+
+@dataclass(frozen=True)
+class SinkSpec:
+    """A shelter as a destination of the simulation.
+
+    Attributes
+    ----------
+    id
+        Shelter id.
+    node
+        The network node the shelter is reached at.
+    capacity_vehicles
+        Vehicles it takes (None: no limit).
+    """
+
+    id: str
+    node: str
+    capacity_vehicles: int | None = None
+
+
+@dataclass(frozen=True)
+class SimNetwork:
+    """Nodes (id -> (x, y) in metres) and directed links of the simulator."""
+
+    nodes: dict[str, tuple[float, float]]
+    links: tuple[SimLink, ...]
+
+
+@dataclass(frozen=True)
+class Trip:
+    """One vehicle's evacuation trip.
+
+    Attributes
+    ----------
+    id
+        Vehicle id (unique).
+    zone
+        The zone it belongs to.
+    origin
+        The link it enters the network on (id of a :class:`SimLink`).
+    depart_s
+        Departure time, s since the reference time.
+    persons
+        People in the vehicle.
+    """
+
+    id: str
+    zone: str
+    origin: str
+    depart_s: float
+    persons: float = 1.0
+
+
+@dataclass(frozen=True)
+class TrafficParams:
+    """The driver and simulation parameters (``docs/evacuation.md`` gives their sources).
+
+    Attributes
+    ----------
+    headway_s
+        Desired time headway ``tau`` of the Krauss car-following model, s. With 1.6 s a lane
+        at 100 km/h carries about 1900 veh/h, the base capacity of HCM 2016 (ch. 12).
+    vehicle_length_m, min_gap_m
+        Vehicle length and standstill gap, m (SUMO defaults): jam spacing 7.5 m.
+    sigma
+        Krauss driver imperfection (0 = deterministic driving, SUMO's default is 0.5).
+    reroute_period_s
+        How often each vehicle re-plans its way to the nearest open shelter, s.
+    end_s
+        End of the simulated window, s since the reference time.
+    load_interval_s
+        Time step of the road-load statistics (``road_load`` layer), s.
+    seed
+        SUMO's random seed.
+    route_noise
+        Each route search scales every edge's travel time by a random factor in
+        ``[1, route_noise]`` (SUMO ``--weights.random-factor``): drivers spread over routes of
+        nearly the same time instead of all taking one (1 = no noise).
+    step_s
+        Simulation time step, s (0.5 s: with 1 s the discrete headways lose about 8 % of the
+        lane capacity at 72 km/h).
+    """
+
+    headway_s: float = 1.6
+    vehicle_length_m: float = 5.0
+    min_gap_m: float = 2.5
+    sigma: float = 0.0
+    reroute_period_s: float = 60.0
+    end_s: float = 6 * 3600.0
+    load_interval_s: float = 300.0
+    seed: int = 0
+    step_s: float = 0.5
+    route_noise: float = 1.2
+
+
+def lane_capacity_vps(speed_mps: float, p: TrafficParams) -> float:
+    """Capacity of one lane under the Krauss model at free-flow speed, vehicles per second.
+
+    Parameters
+    ----------
+    speed_mps
+        Free-flow speed, m/s.
+    p
+        The traffic parameters (headway, vehicle length, gap).
+
+    Returns
+    -------
+    float
+        ``1 / (tau + (length + min_gap) / v)``: one vehicle per headway plus the time its own
+        length and gap take to pass.
+    """
+    return 1.0 / (p.headway_s + (p.vehicle_length_m + p.min_gap_m) / max(speed_mps, 0.1))
+
+
+@dataclass(frozen=True)
+class LoadRow:
+    """Traffic on one road over one interval (SUMO edge data).
+
+    Attributes
+    ----------
+    link
+        Link id.
+    t0_s, t1_s
+        The interval, s since the reference time.
+    vehicles
+        Mean number of vehicles on it.
+    speed_mps
+        Mean speed of the vehicles on it, m/s.
+    queue
+        Mean number of halting vehicles (speed < 0.1 m/s).
+    entered
+        Vehicles that entered it in the interval.
+    """
+
+    link: str
+    t0_s: float
+    t1_s: float
+    vehicles: float
+    speed_mps: float
+    queue: float
+    entered: int
+
+
+@dataclass
+class SimResult:
+    """What happened to every vehicle, and the traffic on the roads.
+
+    Attributes
+    ----------
+    status
+        Vehicle id -> ``safe``, ``caught`` or ``travelling``.
+    safe_s
+        Vehicle id -> time it entered its shelter, s.
+    shelter
+        Vehicle id -> shelter id (safe vehicles).
+    caught
+        Vehicle id -> (time, link id) where the fire reached it.
+    road_load
+        Per road and interval (only roads with traffic).
+    shelter_full_s
+        Shelter id -> time it filled up (its entry closed).
+    closed_links
+        Links closed by the fire during the window.
+    wall_s
+        Wall time of the simulation (network build included), s.
+    """
+
+    status: dict[str, str] = field(default_factory=dict)
+    safe_s: dict[str, float] = field(default_factory=dict)
+    shelter: dict[str, str] = field(default_factory=dict)
+    caught: dict[str, tuple[float, str]] = field(default_factory=dict)
+    road_load: list[LoadRow] = field(default_factory=list)
+    shelter_full_s: dict[str, float] = field(default_factory=dict)
+    closed_links: int = 0
+    wall_s: float = 0.0
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Vehicles per status (``safe + caught + travelling`` = every vehicle)."""
+        out = {"safe": 0, "caught": 0, "travelling": 0}
+        for s in self.status.values():
+            out[s] += 1
+        return out
+
+
+def _sumo_home() -> Path:
+    try:
+        import sumo
+    except ImportError as exc:  # pragma: no cover - a broken install
+        raise InputDataError("evacuation needs Eclipse SUMO: pip install eclipse-sumo libsumo") from exc
+    return Path(sumo.SUMO_HOME)
+
+
+def _shape(link: SimLink) -> str:
+    return " ".join(f"{x:.2f},{y:.2f}" for x, y in link.shape)
+
+
+def _write_plain(d: Path, net: SimNetwork, sinks: Sequence[SinkSpec]) -> None:
+    """Nodes, edges (with the shelter connectors) and the TAZ as SUMO plain XML."""
+    with open(d / "net.nod.xml", "w") as f:
+        f.write("<nodes>\n")
+        at_shelter = {s.node for s in sinks}
+        for nid, (x, y) in net.nodes.items():
+            # a shelter's node is no merge: the roads into it deliver their flow into the shelter
+            kind = "unregulated" if nid in at_shelter else "priority"
+            f.write(f'  <node id={quoteattr(nid)} x="{x:.2f}" y="{y:.2f}" type="{kind}"/>\n')
+        for s in sinks:
+            x, y = net.nodes[s.node]
+            f.write(f'  <node id={quoteattr(SINK_PREFIX + s.id + ":end")} x="{x + 5:.2f}" y="{y + 5:.2f}"/>\n')
+        f.write("</nodes>\n")
+    with open(d / "net.edg.xml", "w") as f:
+        f.write("<edges>\n")
+        for ln in net.links:
+            shape = f' shape="{_shape(ln)}"' if len(ln.shape) >= 2 else ""
+            f.write(f'  <edge id={quoteattr(ln.id)} from={quoteattr(ln.u)} to={quoteattr(ln.v)} '
+                    f'numLanes="{max(1, int(ln.lanes))}" speed="{ln.speed_mps:.3f}" '
+                    f'length="{max(ln.length_m, 0.1):.2f}"{shape}/>\n')
+        for s in sinks:
+            f.write(f'  <edge id={quoteattr(SINK_PREFIX + s.id)} from={quoteattr(s.node)} '
+                    f'to={quoteattr(SINK_PREFIX + s.id + ":end")} numLanes="3" speed="10" length="100"/>\n')
+        f.write("</edges>\n")
+    with open(d / "taz.add.xml", "w") as f:
+        sinks_xml = " ".join(SINK_PREFIX + s.id for s in sinks)
+        f.write(f'<additional>\n  <taz id="{_TAZ}">\n')
+        for s in sinks:
+            f.write(f'    <tazSink id={quoteattr(SINK_PREFIX + s.id)} weight="1"/>\n')
+        f.write(f"  </taz>\n</additional>\n<!-- {sinks_xml} -->\n")
+
+
+def _netconvert(d: Path) -> None:
+    exe = _sumo_home() / "bin" / "netconvert"
+    cmd = [str(exe), "--node-files", str(d / "net.nod.xml"), "--edge-files", str(d / "net.edg.xml"),
+           "--output-file", str(d / "net.net.xml"), "--no-internal-links", "true", "--no-turnarounds", "false",
+           "--offset.disable-normalization", "true", "--geometry.remove", "false", "--junctions.join", "false",
+           "--tls.guess", "false", "--no-warnings", "true", "--junctions.corner-detail", "0",
+           "--default.junctions.radius", "0", "--check-lane-foes.all", "false"]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise InputDataError(f"evacuation: SUMO netconvert could not build the road network: {r.stderr.strip()[-800:]}")
+
+
+def _write_demand(d: Path, trips: Sequence[Trip], p: TrafficParams) -> None:
+    with open(d / "trips.rou.xml", "w") as f:
+        f.write("<routes>\n")
+        f.write(f'  <vType id="car" vClass="{_VCLASS}" tau="{p.headway_s}" length="{p.vehicle_length_m}" '
+                f'minGap="{p.min_gap_m}" sigma="{p.sigma}" speedFactor="1" speedDev="0"/>\n')
+        for t in sorted(trips, key=lambda t: (t.depart_s, t.id)):
+            f.write(f'  <trip id={quoteattr(t.id)} type="car" depart="{max(t.depart_s, 0.0):.1f}" '
+                    f'from={quoteattr(t.origin)} toTaz="{_TAZ}" departLane="best" departSpeed="max"/>\n')
+        f.write("</routes>\n")
+    with open(d / "edgedata.add.xml", "w") as f:
+        f.write(f'<additional>\n  <edgeData id="load" period="{p.load_interval_s:g}" file="edgedata.xml" '
+                'excludeEmpty="true" withInternal="false"/>\n</additional>\n')
+
+
+class _Run:
+    """The stepping loop: closures, caught vehicles, shelter capacities."""
+
+    def __init__(self, traci: Any, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec]) -> None:
+        self.t = traci
+        self.res = SimResult()
+        self.lanes = {ln.id: max(1, int(ln.lanes)) for ln in net.links}
+        self.close = sorted((ln.close_s, ln.id) for ln in net.links if math.isfinite(ln.close_s))
+        self.burn = sorted((ln.burn_s, ln.id) for ln in net.links if math.isfinite(ln.burn_s))
+        self.burn_of = {ln.id: ln.burn_s for ln in net.links}
+        self.origin = {t.id: t.origin for t in trips}
+        self.ci = self.bi = 0
+        self.sinks = {SINK_PREFIX + s.id: s for s in sinks}
+        self.arrived_at: dict[str, int] = {s.id: 0 for s in sinks}
+        self.burned: set[str] = set()
+        self.res.status = {t.id: "travelling" for t in trips}
+
+    def _close_lanes(self, edge: str, lanes: int) -> None:
+        for i in range(lanes):
+            self.t.lane.setDisallowed(f"{edge}_{i}", [_VCLASS])
+
+    def step(self, now: float) -> None:
+        t = self.t
+        while self.ci < len(self.close) and self.close[self.ci][0] <= now:
+            self._close_lanes(self.close[self.ci][1], self.lanes[self.close[self.ci][1]])
+            self.res.closed_links += 1
+            self.ci += 1
+        newly: list[str] = []
+        while self.bi < len(self.burn) and self.burn[self.bi][0] <= now:
+            newly.append(self.burn[self.bi][1])
+            self.bi += 1
+        for e in newly:
+            self.burned.add(e)
+            for v in t.edge.getLastStepVehicleIDs(e):
+                self._catch(v, now, e)
+        if newly or self.burned:
+            self._catch_waiting(now)
+        for v in t.simulation.getArrivedIDList():
+            if self.res.status.get(v) == "travelling":  # passed its shelter's entry within one step
+                self.res.status[v] = "safe"
+                self.res.safe_s[v] = now
+        for sink_edge, s in self.sinks.items():
+            for v in t.edge.getLastStepVehicleIDs(sink_edge):
+                if self.res.status.get(v) == "travelling":
+                    self.res.status[v] = "safe"
+                    self.res.safe_s[v] = now
+                    self.res.shelter[v] = s.id
+                    self.arrived_at[s.id] += 1
+                    if s.capacity_vehicles is not None and self.arrived_at[s.id] >= s.capacity_vehicles \
+                            and s.id not in self.res.shelter_full_s:
+                        self.res.shelter_full_s[s.id] = now
+                        self._close_lanes(sink_edge, 3)
+
+    def _catch(self, v: str, now: float, edge: str) -> None:
+        if self.res.status.get(v) != "travelling":
+            return
+        self.res.status[v] = "caught"
+        self.res.caught[v] = (now, edge)
+        try:
+            self.t.vehicle.remove(v)
+        except Exception:  # noqa: BLE001 - already gone
+            log.debug("vehicle %s already left", v)
+
+    def _catch_waiting(self, now: float) -> None:
+        """Vehicles not yet on the road whose first road is burning are caught where they wait."""
+        t = self.t
+        for v in (*t.simulation.getLoadedIDList(), *t.simulation.getPendingVehicles()):
+            e = self.origin.get(v)
+            if e is not None and self.burn_of.get(e, math.inf) <= now:
+                self._catch(v, now, e)
+
+    def finish(self, now: float) -> None:
+        """Vehicles whose departure lies after the window's end, but whose home burned in it."""
+        for v, e in self.origin.items():
+            if self.res.status[v] == "travelling" and self.burn_of.get(e, math.inf) <= now and \
+                    v not in self.res.caught and e in self.burned:
+                # never loaded: their home burned before they left
+                self.res.status[v] = "caught"
+                self.res.caught[v] = (self.burn_of[e], e)
+
+
+def _read_edgedata(path: Path, links: set[str]) -> list[LoadRow]:
+    rows: list[LoadRow] = []
+    if not path.exists():
+        return rows
+    for _, el in ET.iterparse(path, events=("end",)):
+        if el.tag != "interval":
+            continue
+        t0, t1 = float(el.get("begin", 0)), float(el.get("end", 0))
+        dur = max(t1 - t0, 1e-9)
+        for e in el.iter("edge"):
+            eid = e.get("id", "")
+            if eid not in links:
+                continue
+            sampled = float(e.get("sampledSeconds", 0))
+            if sampled <= 0:
+                continue
+            rows.append(LoadRow(eid, t0, t1, sampled / dur, float(e.get("speed", 0) or 0),
+                                float(e.get("waitingTime", 0)) / dur, int(float(e.get("entered", 0)))))
+        el.clear()
+    return rows
+
+
+def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], params: TrafficParams, *,
+             workdir: Path | None = None, progress: Callable[[str], None] | None = None) -> SimResult:
+    """Simulate the evacuation of ``trips`` to ``sinks`` on ``net`` with the fire's closures.
+
+    Parameters
+    ----------
+    net
+        Nodes and directed links with closing and burning times.
+    trips
+        One per vehicle (origin link, departure time).
+    sinks
+        The shelters, each at a node of ``net``.
+    params
+        Driver and simulation parameters.
+    workdir
+        Folder for SUMO's files (default: a temporary one, removed afterwards).
+    progress
+        Called with one-line status messages.
+
+    Returns
+    -------
+    SimResult
+        Every vehicle's status, shelter and time; the traffic per road and interval.
+
+    Raises
+    ------
+    geofire.errors.InputDataError
+        No shelter, a trip starting on an unknown link, or SUMO failing to build the network.
+    """
+    if not sinks:
+        raise InputDataError("evacuation: no shelter to simulate towards")
+    ids = {ln.id for ln in net.links}
+    bad = sorted({t.origin for t in trips} - ids)
+    if bad:
+        raise InputDataError(f"evacuation: trips start on unknown roads: {', '.join(bad[:5])}")
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="geofire-sumo-") as tmp:
+        d = Path(workdir) if workdir is not None else Path(tmp)
+        d.mkdir(parents=True, exist_ok=True)
+        _write_plain(d, net, sinks)
+        _netconvert(d)
+        _write_demand(d, trips, params)
+        res = _run(d, net, trips, sinks, params, progress)
+        res.road_load = _read_edgedata(d / "edgedata.xml", ids)
+    res.wall_s = time.perf_counter() - t0
+    return res
+
+
+def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], p: TrafficParams,
+         progress: Callable[[str], None] | None) -> SimResult:
+    import libsumo as traci
+
+    cmd = ["sumo", "-n", str(d / "net.net.xml"), "-r", str(d / "trips.rou.xml"),
+           "-a", f"{d / 'taz.add.xml'},{d / 'edgedata.add.xml'}",
+           "--device.rerouting.probability", "1", "--device.rerouting.period", f"{p.reroute_period_s:g}",
+           "--device.rerouting.with-taz", "true", "--device.rerouting.pre-period", "0",
+           "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
+           "--seed", str(int(p.seed)), "--step-length", f"{p.step_s:g}", "--end", f"{p.end_s:g}",
+           "--ignore-route-errors", "true", "--collision.action", "none",
+           "--weights.random-factor", f"{max(p.route_noise, 1.0):g}"]
+    traci.start(cmd)
+    run = _Run(traci, net, trips, sinks)
+    try:
+        now = traci.simulation.getTime()
+        last_report = now
+        while now < p.end_s:
+            traci.simulation.step()
+            now = traci.simulation.getTime()
+            run.step(now)
+            if all(s != "travelling" for s in run.res.status.values()):
+                break
+            if progress is not None and now - last_report >= 1800:
+                c = run.res.counts
+                progress(f"  t = {now / 60:.0f} min: {c['safe']} safe, {c['caught']} caught, "
+                         f"{c['travelling']} still to go")
+                last_report = now
+        run.finish(now)
+    finally:
+        traci.close()
+    return run.res

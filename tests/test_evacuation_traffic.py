@@ -1,0 +1,112 @@
+"""The traffic simulation (SUMO) against the analytic answers: one bottleneck, two parallel
+roads, a road closed by the fire mid-evacuation; and conservation of vehicles."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from geofire.evacuation.simulate import SimLink, SimNetwork, SinkSpec, TrafficParams, Trip, lane_capacity_vps, simulate
+
+P = TrafficParams(end_s=3 * 3600)
+V = 20.0  # m/s
+
+
+def _chain(n_lanes_mid: int = 1, **mid) -> SimNetwork:
+    return SimNetwork({"o": (0, 0), "a": (1000, 0), "b": (2000, 0), "d": (3000, 0)}, (
+        SimLink("in", "o", "a", 1000, V, 2), SimLink("mid", "a", "b", 1000, V, n_lanes_mid, **mid),
+        SimLink("out", "b", "d", 1000, V, 2)))
+
+
+def _trips(n: int, origin: str = "in", depart: float = 0.0) -> list[Trip]:
+    return [Trip(f"v{i}", "z", origin, depart) for i in range(n)]
+
+
+def _conserved(res, trips) -> None:
+    c = res.counts
+    assert c["safe"] + c["caught"] + c["travelling"] == len(trips)
+    assert set(res.status) == {t.id for t in trips}
+
+
+def test_single_bottleneck_clears_in_n_over_capacity_plus_free_flow():
+    n = 300
+    trips = _trips(n)
+    res = simulate(_chain(), trips, [SinkSpec("S", "d")], P)
+    _conserved(res, trips)
+    assert res.counts["safe"] == n
+    expected = n / lane_capacity_vps(V, P) + 3000 / V
+    assert max(res.safe_s.values()) == pytest.approx(expected, rel=0.02)
+
+
+def test_two_parallel_roads_split_the_load():
+    n = 400
+    net = SimNetwork({"o": (0, 0), "a": (1000, 0), "b1": (2000, 300), "b2": (2000, -300), "d": (3000, 0)}, (
+        SimLink("in", "o", "a", 1000, V, 3),
+        SimLink("n1", "a", "b1", 1000, V, 1), SimLink("n2", "a", "b2", 1000, V, 1),
+        SimLink("m1", "b1", "d", 1000, V, 1), SimLink("m2", "b2", "d", 1000, V, 1)))
+    trips = _trips(n)
+    res = simulate(net, trips, [SinkSpec("S", "d")], P)
+    _conserved(res, trips)
+    assert res.counts["safe"] == n
+    entered = {r.link: 0 for r in res.road_load}
+    for r in res.road_load:
+        entered[r.link] += r.entered
+    share = entered["n1"] / (entered["n1"] + entered["n2"])
+    assert 0.35 < share < 0.65
+    one_road = n / lane_capacity_vps(V, P) + 3000 / V
+    both = n / (2 * lane_capacity_vps(V, P)) + 3000 / V
+    clear = max(res.safe_s.values())
+    assert clear < 0.8 * one_road
+    assert clear == pytest.approx(both, rel=0.15)
+
+
+def test_vehicles_reroute_around_a_road_the_fire_closes():
+    """The short way closes at t = 120 s: the vehicles that have not entered it take the long
+    way; none is caught (the fire reaches it only after the last one has left it)."""
+    net = SimNetwork({"o": (0, 0), "a": (1000, 0), "b": (2000, 0), "c": (1500, 1500), "d": (3000, 0)}, (
+        SimLink("in", "o", "a", 1000, V, 2), SimLink("short", "a", "b", 1000, V, 1, close_s=120.0, burn_s=900.0),
+        SimLink("up", "a", "c", 1600, V, 1), SimLink("down", "c", "b", 1600, V, 1),
+        SimLink("out", "b", "d", 1000, V, 2)))
+    trips = _trips(200)
+    res = simulate(net, trips, [SinkSpec("S", "d")], TrafficParams(end_s=3600, reroute_period_s=30))
+    _conserved(res, trips)
+    assert res.counts == {"safe": 200, "caught": 0, "travelling": 0}
+    entered = {}
+    for r in res.road_load:
+        entered[r.link] = entered.get(r.link, 0) + r.entered
+    assert entered.get("up", 0) > 50, entered
+    assert entered.get("short", 0) < 200
+
+
+def test_vehicles_on_a_burning_road_are_caught_and_counted():
+    """The only road out closes at t = 200 s and burns at 230 s (50 s to drive it): the vehicles on it then are
+    caught, the ones behind cannot pass; every vehicle is safe, caught or travelling."""
+    net = _chain(close_s=200.0, burn_s=230.0)
+    trips = _trips(600)
+    res = simulate(net, trips, [SinkSpec("S", "d")], TrafficParams(end_s=1800))
+    _conserved(res, trips)
+    c = res.counts
+    assert c["caught"] > 0 and c["safe"] > 0
+    assert all(t >= 230.0 and e == "mid" for t, e in res.caught.values())
+    # nobody got through after the road closed except those already on it
+    assert max(res.safe_s.values()) < 230.0 + 1000 / V + 5
+    assert res.closed_links == 1
+
+
+def test_shelter_capacity_sends_the_rest_to_the_other_shelter():
+    """The near shelter takes 20 vehicles; then its entry closes and the others (those already
+    at its door turn back) drive on to the far one."""
+    net = SimNetwork({"o": (0, 0), "a": (1000, 0), "s1": (2000, 0), "s2": (1000, 3000)}, (
+        SimLink("in", "o", "a", 1000, V, 2), SimLink("near", "a", "s1", 1000, V, 1),
+        SimLink("far", "a", "s2", 3000, V, 1), SimLink("back", "s1", "a", 1000, V, 1)))
+    trips = [Trip(f"v{i}", "z", "in", float(i * 4)) for i in range(60)]
+    res = simulate(net, trips, [SinkSpec("one", "s1", capacity_vehicles=20), SinkSpec("two", "s2")],
+                   TrafficParams(end_s=3600, reroute_period_s=10))
+    _conserved(res, trips)
+    per = {}
+    for v in res.shelter.values():
+        per[v] = per.get(v, 0) + 1
+    assert res.counts["safe"] == 60
+    assert per["one"] <= 23 and per["two"] >= 37, per
+    assert math.isfinite(res.shelter_full_s["one"])
