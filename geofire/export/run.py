@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from geofire import layers as L
 from geofire.grid import atomic_output
+from geofire.jsonio import write_json
 
 if TYPE_CHECKING:
     from geofire.export.styles import Style
@@ -407,9 +408,7 @@ def _write_validation(ex: _Export) -> list[str]:
     problems = [f"{f}: {p}" for f, ps in ex.report["geojson"].items() for p in ps]
     problems += [f"{f}: {e}" for f, r in ex.report["cogs"].items() for e in r["errors"]]
     ex.report["problems"] = problems
-    vpath = ex.run / "validation.json"
-    with atomic_output(vpath) as tmp:
-        tmp.write_text(json.dumps(ex.report, indent=1, default=str))
+    vpath = write_json(ex.run / "validation.json", ex.report, indent=1)
     ex.out["export_validation"] = vpath
     for msg in problems:
         log.warning("export check failed: %s", msg)

@@ -9,7 +9,6 @@ smoke plume. Peak memory is therefore a few bytes per pixel plus one block of ba
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from collections.abc import Callable
@@ -26,6 +25,7 @@ from geofire.fire import active, burned, indices, smoke, views
 from geofire.fire.clusters import FireCluster, fire_clusters
 from geofire.fire.polygons import iso_utc, mask_to_polygons
 from geofire.grid import GeoGrid, atomic_output, open_raster
+from geofire.jsonio import write_json
 from geofire.sentinel2.bands import canonical_band
 from geofire.sentinel2.ingest import BlockWriter
 from geofire.sentinel2.metadata import parse_time
@@ -760,23 +760,22 @@ def write_vectors(path: Path, layers: dict[str, Any]) -> Path:
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> Path:
-    """Write the scene summary as indented JSON, atomically.
+    """Write the scene summary as indented strict JSON, atomically (:func:`geofire.jsonio.write_json`).
 
     Parameters
     ----------
     path : Path
         The JSON file to write (replaced if it exists).
     summary : dict
-        The summary, e.g. :attr:`FireOutputs.summary`; values JSON cannot hold are written as strings.
+        The summary, e.g. :attr:`FireOutputs.summary`; NaN and infinities are written as
+        ``null``, numpy values as numbers, anything else JSON cannot hold as a string.
 
     Returns
     -------
     Path
         ``path``.
     """
-    with atomic_output(path) as tmp:
-        tmp.write_text(json.dumps(summary, indent=2, sort_keys=False, default=str) + "\n")
-    return path
+    return write_json(path, summary, indent=2)
 
 
 def _quicklooks(stack_path: Path, qdir: Path, grid: GeoGrid, fire_path: Path | None, present: set[str],
