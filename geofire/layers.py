@@ -10,6 +10,7 @@ from typing import Final
 
 ACTIVE_FIRE: Final = "active_fire"
 BURNED_AREA: Final = "burned_area"
+BURN_SEVERITY: Final = "burn_severity"
 SMOKE: Final = "smoke"
 FIRE_SOURCE: Final = "fire_source"
 FIRE_CLUSTERS: Final = "fire_clusters"

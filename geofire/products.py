@@ -35,7 +35,9 @@ NBR2: Final = "nbr2"
 BAIS2: Final = "bais2"
 DNBR: Final = "dnbr"
 RDNBR: Final = "rdnbr"
-DNBR_CLASS: Final = "dnbr_class"
+RBR: Final = "rbr"
+DNBR2: Final = "dnbr2"
+BURN_SEVERITY: Final = "burn_severity"
 #: The fire_products step's PNG views (``quicklook_true_colour``, ...).
 FIRE_QUICKLOOK: Final = "quicklook_*"
 

@@ -8,6 +8,7 @@ import math
 from datetime import UTC, datetime
 from pathlib import Path
 
+import geopandas as gpd
 import numpy as np
 import pytest
 import rasterio
@@ -59,8 +60,10 @@ def test_burned_area_nbr2_and_unobserved():
     kind[14:18, 14:18] = "cloud"
     b = _bands(kind)
     unobs = kind == "cloud"
-    ba = burned.burned_area(b, unobserved=unobs, pixel_area_m2=100, mmu_m2=1000)
+    ba = burned.burned_area(b, unobserved=unobs, pixel_area_m2=100, mmu_m2=1000, method="nbr2")
     assert ba.method == "nbr2" and ba.threshold == 0.0
+    # auto: the scene-adaptive rule finds the same scar
+    assert burned.burned_area(b, unobserved=unobs, pixel_area_m2=100, mmu_m2=1000).method == "adaptive"
     assert (ba.codes[2:12, 2:12] == 1).all()
     assert (ba.codes[unobs] == 255).all()       # unobserved, never unburned
     assert ((ba.codes == 0) == (kind == "vegetation")).all()
@@ -73,8 +76,10 @@ def test_burned_area_dnbr_with_pre_fire_scene():
     pre = {"B8A": np.full((10, 10), 0.34, "float32"), "B12": np.full((10, 10), 0.09, "float32"),
            "B11": np.full((10, 10), 0.18, "float32")}
     post = {k: v.copy() for k, v in pre.items()}
-    post["B8A"][:5] = 0.20   # NBR 0.11/0.29 = 0.379 vs pre 0.25/0.43 = 0.581: dNBR 0.202 >= 0.10
-    post["B8A"][5:7] = 0.33  # NBR 0.571: dNBR 0.010 -> unburned
+    post["B12"][:5] = 0.20   # char: NBR (0.14 - 0.20)/0.34 = -0.18, dNBR 0.76: changed and looks burned
+    post["B8A"][:5] = 0.14
+    post["B8A"][5:7] = 0.20  # NBR 0.379, dNBR 0.20: a change, but the post-fire scene does not look burned
+    post["B8A"][7:8] = 0.33  # NBR 0.571: dNBR 0.010 -> unburned
     ba = burned.burned_area(post, pre=pre, mmu_m2=0)
     assert ba.method == "dnbr"
     assert (ba.codes[:5] == 1).all() and (ba.codes[5:] == 0).all()
@@ -361,11 +366,19 @@ def test_pre_fire_scene_gives_dnbr_products(tmp_path):
     out = run_fire_products(ctx)
     s = json.loads(out["fire_summary"].read_text())
     assert s["burned_area"]["method"] == "dnbr" and s["burned_area"]["threshold"] == 0.1
-    with rasterio.open(out["dnbr"]) as a, rasterio.open(out["dnbr_class"]) as c, rasterio.open(out["burned_area"]) as b:
+    with rasterio.open(out["dnbr"]) as a, rasterio.open(out["burn_severity"]) as c, \
+            rasterio.open(out["burned_area"]) as b:
         d, cls, ba = a.read(1), c.read(1), b.read(1)
     nbr = {k: (v["B8A"] - v["B12"]) / (v["B8A"] + v["B12"]) for k, v in SPECTRA.items()}
     expected = nbr["vegetation"] - nbr["burned"]  # 0.581 - (-0.297) = 0.878: high severity
     assert np.nanmedian(d[35:85, 35:85]) == pytest.approx(expected, abs=0.02)
     assert (cls[35:85, 35:85] == 6).mean() > 0.99 and (cls[0:20, 0:20] == 2).mean() > 0.99
     assert (ba[32:88, 32:88] == 1).all() and (ba[0:25, 0:25] == 0).all()
-    assert out["rdnbr"].exists()
+    assert out["rdnbr"].exists() and out["rbr"].exists() and out["dnbr2"].exists()
+    # the severity layer: one feature per class of the burned area, its classes named
+    sev = gpd.read_file(out["fire_vectors"], layer="burn_severity")
+    assert set(sev["severity"]) <= {"low severity", "moderate-low severity", "moderate-high severity",
+                                    "high severity"}
+    high = sev[sev["severity_class"] == 6]
+    assert high.area.sum() > 0.9 * 60 * 60 * 100
+    assert s["burn_severity_ha"]["high severity"] == pytest.approx(high.area.sum() / 1e4, rel=0.01)

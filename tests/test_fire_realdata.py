@@ -39,10 +39,11 @@ def _run_workflow(yaml_path: Path, tmp: Path) -> dict:
 def test_bc_burn_scar_workflow_scores_against_bcws_perimeter(tmp_path):
     r = _run_workflow(REPO / "workflows" / "bc-burn-scar-C50929.yaml", tmp_path)
     v = r["summary"]["validation"]
-    assert r["summary"]["burned_area"]["method"] == "nbr2" and r["summary"]["burned_area"]["threshold"] == 0.0
-    assert v["f1"] >= 0.85, v
-    assert v["iou"] >= 0.74, v
-    assert v["precision"] > 0.95  # what NBR2 < 0 calls burned is nearly always inside the perimeter
+    ba = r["summary"]["burned_area"]
+    # the scene-adaptive rule fitted its own split (not a constant tuned to this fire)
+    assert ba["method"] == "adaptive" and ba["threshold_source"] == "scene", ba
+    assert v["f1"] >= 0.90, v
+    assert v["precision"] > 0.88 and v["recall"] > 0.88, v
 
 
 def test_bc_burn_scar_native_grid():

@@ -37,6 +37,7 @@ log = logging.getLogger(__name__)
 LAYER_SOURCES: dict[str, tuple[str, str]] = {
     "active_fire": ("fire_vectors", "work/fire.gpkg"),
     "burned_area": ("fire_vectors", "work/fire.gpkg"),
+    L.BURN_SEVERITY: ("fire_vectors", "work/fire.gpkg"),
     "smoke": ("fire_vectors", "work/fire.gpkg"),
     "fire_source": ("fire_vectors", "work/fire.gpkg"),
     "plume": ("fire_vectors", "work/fire.gpkg"),
@@ -49,8 +50,8 @@ LAYER_SOURCES: dict[str, tuple[str, str]] = {
     L.EVACUEES: ("routing_vectors", "work/routing.gpkg"),
 }
 #: Drawing order in a map, bottom first.
-LAYER_ORDER = [L.SMOKE, L.BURNED_AREA, L.FIRE_ISOCHRONES, L.ACTIVE_FIRE, L.PLUME, L.ROAD_EDGES, L.ROAD_NODES,
-               L.FIRE_SOURCE, L.ROUTES, L.TRIGGER_POINTS, L.EVACUEES, L.SHELTERS]
+LAYER_ORDER = [L.SMOKE, L.BURNED_AREA, L.BURN_SEVERITY, L.FIRE_ISOCHRONES, L.ACTIVE_FIRE, L.PLUME, L.ROAD_EDGES,
+               L.ROAD_NODES, L.FIRE_SOURCE, L.ROUTES, L.TRIGGER_POINTS, L.EVACUEES, L.SHELTERS]
 #: Column names holding times.
 TIME_FIELDS = ("observed_at", "valid_at", "depart_at", "depart", "eta", "arrive_at", "arrival_at", "leave_by",
                "closes_at", "sensing_time", "latest_departure", "latest_safe_departure")

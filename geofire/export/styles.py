@@ -680,6 +680,21 @@ def _burned_area_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
                       "Burned area")
 
 
+#: USGS dNBR severity classes 3..6 (low .. high): the usual green-yellow-orange-red of burn
+#: severity maps (MTBS), so a map reader knows them at a glance
+SEVERITY_COLOURS: dict[int, tuple[tuple[int, int, int, int], str]] = {
+    0: ((26, 152, 80, 255), "enhanced regrowth, high"), 1: ((145, 207, 96, 255), "enhanced regrowth, low"),
+    2: ((217, 217, 217, 0), "unburned"), 3: ((255, 255, 178, 220), "low severity"),
+    4: ((254, 204, 92, 220), "moderate-low severity"), 5: ((253, 141, 60, 220), "moderate-high severity"),
+    6: ((189, 0, 38, 230), "high severity")}
+
+
+def _burn_severity_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    cats = [(c, label, Symbol("fill", [simple_fill(col, (60, 20, 10, 255), 0.2)]))
+            for c, (col, label) in SEVERITY_COLOURS.items() if c >= 3]
+    return _LayerLook(categorized("severity_class", cats, cats[-1][2]), "Burn severity (USGS dNBR classes)")
+
+
 def _smoke_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
     return _LayerLook(single_symbol(Symbol("fill", [simple_fill(PALETTE["smoke"], (110, 110, 120, 180), 0.2)])),
                       "Smoke")
@@ -832,6 +847,7 @@ class _LayerSpec:
 _LAYER_STYLES: dict[str, _LayerSpec] = {
     "active_fire": _LayerSpec("fill", _active_fire_look),
     "burned_area": _LayerSpec("fill", _burned_area_look),
+    L.BURN_SEVERITY: _LayerSpec("fill", _burn_severity_look),
     "smoke": _LayerSpec("fill", _smoke_look),
     "fire_source": _LayerSpec("marker", _fire_source_look),
     "plume": _LayerSpec("line", _plume_look),
@@ -1091,7 +1107,13 @@ def raster_style(stem: str, *, dtype: str, vmin: float | None, vmax: float | Non
         desc = "Burn probability"
     elif stem == "active_fire_agreement":
         rend, desc = _agreement_ramp(hi)
-    elif stem in ("ndvi", "uav_ndvi", "nbr", "nbr2", "dnbr") or stem.endswith("ndvi"):
+    elif stem == "burn_severity":
+        rend = paletted([(c, col, label) for c, (col, label) in SEVERITY_COLOURS.items()])
+        desc = "Burn severity (USGS dNBR classes)"
+    elif stem == "pre_fire_date":
+        rend, desc = _gray(stem, lo, hi)
+        desc = "Date of each pixel's pre-fire view (YYYYMMDD)"
+    elif stem in ("ndvi", "uav_ndvi", "nbr", "nbr2", "dnbr", "dnbr2", "rbr") or stem.endswith("ndvi"):
         rend, desc = _index_ramp(stem)
     elif stem == "road_probability":
         rend = pseudocolor([(0.0, (0, 0, 0, 0), "0"), (0.5, (120, 200, 120, 160), "0.5"),

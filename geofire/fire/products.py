@@ -9,6 +9,7 @@ smoke plume. Peak memory is therefore a few bytes per pixel plus one block of ba
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from collections.abc import Callable
@@ -223,12 +224,15 @@ class _Plan:
     index_fns: dict[str, tuple[tuple[str, ...], Callable[..., np.ndarray]]]
     idx_names: list[str]
     nir_pre: str
-    do_dnbr: bool
+    do_dnbr: bool  # the change indices (dNBR, RdNBR, RBR, severity) can be made
+    do_dnbr2: bool  # ... and dNBR2 (B11 + B12 in both scenes)
     smoke_ok: bool
     #: product -> why it is not made (said to the user)
     skipped_products: dict[str, str] = field(default_factory=dict)
     #: the burned-area rule fitted on a decimated read of the whole scene
     burn_fit: burned.BurnFit | None = None
+    #: the pre-fire stack's tags (its composite's dates)
+    pre_tags: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass
@@ -241,6 +245,7 @@ class _Accumulators:
     burn_raw: np.ndarray | None
     burn_idx_valid: np.ndarray | None
     burn_conf: np.ndarray | None  # uint8: confidence x 254
+    severity: np.ndarray | None  # uint8 USGS dNBR class (255 none), written once the burned area is final
     alg_pixels: dict[str, int]
     b12_sample: list[np.ndarray] = field(default_factory=list)
     fire_b12: dict[tuple[int, int], float] = field(default_factory=dict)
@@ -254,6 +259,7 @@ class _Accumulators:
                    burn_raw=np.zeros(shape, dtype=bool) if plan.method else None,
                    burn_idx_valid=np.zeros(shape, dtype=bool) if plan.method else None,
                    burn_conf=np.zeros(shape, dtype="uint8") if plan.method else None,
+                   severity=np.full(shape, 255, dtype="uint8") if plan.do_dnbr else None,
                    alg_pixels=dict.fromkeys(plan.runnable, 0))
 
     def release_fire_masks(self) -> None:
@@ -358,7 +364,8 @@ def _plan(stack_path: Path, params: FireParams, pre_stack_path: Path | None) -> 
     for product, why in skipped_products.items():
         log.warning("%s skipped: %s", product, why)
     return _Plan(grid, observed_at, t_obs, present, runnable, skipped, min_votes, halo, pre_ds, method, index_fns,
-                 idx_names, nir_pre, do_dnbr, smoke_ok, skipped_products)
+                 idx_names, nir_pre, do_dnbr, do_dnbr and {"B11", "B12"} <= pre_present & present, smoke_ok,
+                 skipped_products, pre_tags=dict(pre_ds.tags()) if pre_ds is not None else {})
 
 
 def _open_writers(plan: _Plan, params: FireParams, out_dir: Path) -> tuple[dict[str, BlockWriter], dict[str, Path]]:
@@ -376,9 +383,11 @@ def _open_writers(plan: _Plan, params: FireParams, out_dir: Path) -> tuple[dict[
     for name in plan.idx_names:
         writer(name)
     if plan.do_dnbr:
-        writer("dnbr")
-        writer("rdnbr")
-        writer("dnbr_class", "uint8", 255, ov="nearest")
+        writer("dnbr", desc="dNBR (Key & Benson 2006)")
+        writer("rdnbr", desc="RdNBR (Miller & Thode 2007)")
+        writer("rbr", desc="RBR (Parks et al. 2014)")
+    if plan.do_dnbr2:
+        writer("dnbr2", desc="dNBR2 = NBR2 pre - NBR2 post")
     for a in plan.runnable:
         writer(f"active_fire_{a}", "uint8", 255, ov="nearest")
     if plan.smoke_ok:
@@ -441,7 +450,7 @@ def _process_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers:
     pre_c = (_read_window(plan.pre_ds, core)
              if plan.pre_ds is not None and (plan.do_dnbr or plan.method == "dnbr") else None)
     if plan.do_dnbr and pre_c is not None:
-        _dnbr_block(plan, params, writers, bands_c, pre_c, unobs, core)
+        _change_block(plan, params, acc, writers, bands_c, pre_c, unobs, core)
     # --- burned area (raw threshold; cleaned globally later)
     if plan.method is not None and acc.burn_raw is not None and acc.burn_idx_valid is not None:
         assert plan.burn_fit is not None and acc.burn_conf is not None
@@ -489,16 +498,24 @@ def _record_b12(acc: _Accumulators, b12: np.ndarray, prim: np.ndarray, core: Win
     acc.b12_sample.append(s[np.isfinite(s) & ~pm])
 
 
-def _dnbr_block(plan: _Plan, params: FireParams, writers: dict[str, BlockWriter], bands_c: dict[str, np.ndarray],
-                pre_c: dict[str, np.ndarray], unobs: np.ndarray, core: Window) -> None:
-    """dNBR, RdNBR and the USGS dNBR classes of one block."""
+def _change_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter],
+                  bands_c: dict[str, np.ndarray], pre_c: dict[str, np.ndarray], unobs: np.ndarray,
+                  core: Window) -> None:
+    """dNBR, RdNBR, RBR, dNBR2 and the USGS dNBR classes of one block."""
     nb_post = indices.nbr(bands_c, params.nir_band)
     nb_pre = indices.nbr(pre_c, plan.nir_pre)
-    d = np.where(unobs, np.nan, indices.dnbr(nb_pre, nb_post)).astype("float32")
-    rd = np.where(unobs, np.nan, indices.rdnbr(nb_pre, nb_post)).astype("float32")
+
+    def masked(a: np.ndarray) -> np.ndarray:
+        return np.where(unobs, np.nan, a).astype("float32")
+
+    d = masked(indices.dnbr(nb_pre, nb_post))
     writers["dnbr"].write(d, core, band=1)
-    writers["rdnbr"].write(rd, core, band=1)
-    writers["dnbr_class"].write(indices.dnbr_classes(d), core, band=1)
+    writers["rdnbr"].write(masked(indices.rdnbr(nb_pre, nb_post)), core, band=1)
+    writers["rbr"].write(masked(indices.rbr(nb_pre, nb_post)), core, band=1)
+    if plan.do_dnbr2:
+        writers["dnbr2"].write(masked(indices.dnbr2(indices.nbr2(pre_c), indices.nbr2(bands_c))), core, band=1)
+    assert acc.severity is not None
+    acc.severity[core.toslices()] = indices.dnbr_classes(d)
 
 
 def _fit_burned(stack_path: Path, masks_path: Path | None, plan: _Plan, params: FireParams) -> burned.BurnFit:
@@ -586,6 +603,54 @@ def _burned_area(out_dir: Path, plan: _Plan, params: FireParams, acc: _Accumulat
     return ba_codes
 
 
+#: USGS dNBR classes that are burned (low .. high severity), see :data:`indices.DNBR_CLASS_NAMES`
+_BURNED_CLASSES = (3, 4, 5, 6)
+
+
+def _burn_severity(out_dir: Path, plan: _Plan, params: FireParams, acc: _Accumulators, ba_codes: np.ndarray | None,
+                   rasters: dict[str, Path], vecs: dict[str, Any]) -> dict[str, float] | None:
+    """The USGS severity classes of the final burned area: ``burn_severity.tif`` and one polygon
+    layer with a class per feature; returns the area (ha) per class. Inside the burned area a
+    pixel is at least "low severity"; outside it, never burned (the regrowth classes stay)."""
+    import geopandas as gpd
+    import pandas as pd
+
+    if acc.severity is None:
+        return None
+    cls = acc.severity
+    acc.severity = None
+    is_burned = (ba_codes == burned.BURNED) if ba_codes is not None else np.isin(cls, _BURNED_CLASSES)
+    cls = np.where(is_burned & (cls != 255), np.maximum(cls, _BURNED_CLASSES[0]),
+                   np.where(np.isin(cls, _BURNED_CLASSES), 2, cls)).astype("uint8")
+    path = out_dir / "burn_severity.tif"
+    names = indices.DNBR_CLASS_NAMES
+    with BlockWriter(path, plan.grid, dtype="uint8", nodata=255, overview_resampling="nearest",
+                     descriptions=["USGS dNBR severity: " + ", ".join(f"{i} {n}" for i, n in enumerate(names))],
+                     tags={"SENSING_TIME": plan.observed_at or "", "CLASSES": json.dumps(dict(enumerate(names)))}) as w:
+        for core, _, _ in iter_blocks(plan.grid, params.block):
+            w.write(cls[core.toslices()], core, band=1)
+    rasters["burn_severity"] = path
+    parts = []
+    for c in _BURNED_CLASSES:
+        gdf = mask_to_polygons(cls == c, plan.grid, observed_at=plan.t_obs, algorithm="usgs_dnbr",
+                               min_area_m2=params.min_polygon_area_m2)
+        gdf.insert(0, "severity_class", np.full(len(gdf), c, dtype="int32"))
+        gdf.insert(1, "severity", [names[c]] * len(gdf))
+        parts.append(gdf)
+    vecs["burn_severity"] = gpd.GeoDataFrame(pd.concat(parts, ignore_index=True), geometry="geometry",
+                                             crs=parts[0].crs)
+    pa = plan.grid.res[0] * plan.grid.res[1]
+    return {names[c]: round(float((cls == c).sum()) * pa / 1e4, 3) for c in _BURNED_CLASSES}
+
+
+def _pre_fire_summary(plan: _Plan) -> dict[str, Any] | None:
+    """Which pre-fire passes the change detection differenced (from the composite's tags)."""
+    if not plan.pre_tags:
+        return None
+    return {"sensing_time": plan.pre_tags.get("SENSING_TIME") or None,
+            "composite": json.loads(plan.pre_tags.get("PRE_FIRE_COMPOSITE", "null"))}
+
+
 def _summary(plan: _Plan, params: FireParams, acc: _Accumulators, clusters: list[FireCluster],
              plume: smoke.Plume | None, n_fire: int, n_smoke: int | None,
              ba_codes: np.ndarray | None) -> dict[str, Any]:
@@ -651,9 +716,13 @@ def _compute(stack_path: Path, masks_path: Path | None, out_dir: Path, params: F
     acc.release_fire_masks()
 
     ba_codes = _burned_area(out_dir, plan, params, acc, rasters, vecs)
-    vecs = {k: vecs[k] for k in ("active_fire", "burned_area", "smoke", "fire_source", "fire_clusters", "plume")
-            if k in vecs}
+    severity = _burn_severity(out_dir, plan, params, acc, ba_codes, rasters, vecs)
+    vecs = {k: vecs[k] for k in ("active_fire", "burned_area", "burn_severity", "smoke", "fire_source",
+                                 "fire_clusters", "plume") if k in vecs}
     summary = _summary(plan, params, acc, clusters, plume, n_fire, n_smoke, ba_codes)
+    if severity is not None:
+        summary["burn_severity_ha"] = severity
+    summary["pre_fire"] = _pre_fire_summary(plan)
 
     qls: dict[str, Path] = {}
     if params.quicklooks and quicklook_dir is not None:
@@ -726,7 +795,8 @@ def _vectors(grid: GeoGrid, t_obs: datetime | None, params: FireParams, primary:
     return out
 
 
-_GEOM_TYPES = {"active_fire": "MultiPolygon", "burned_area": "MultiPolygon", "smoke": "MultiPolygon",
+_GEOM_TYPES = {"active_fire": "MultiPolygon", "burned_area": "MultiPolygon", "burn_severity": "MultiPolygon",
+               "smoke": "MultiPolygon",
                "fire_source": "Point", "fire_clusters": "Point", "plume": "LineString"}
 
 

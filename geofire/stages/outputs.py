@@ -31,8 +31,8 @@ __all__ = ["Config", "STAGE"]
 #: by scanning ``rasters/``; the names here only make their changes rerun the step.
 _READS = (
     P.FIRE_VECTORS, P.FIRE_SUMMARY, P.ROAD_GRAPH, P.FIRE_SPREAD_VECTORS, P.ROUTES_GEOJSON, P.ROUTING_VECTORS,
-    P.S2_STACK, *P.ARRIVAL_RASTERS, P.ACTIVE_FIRE, P.BURNED_AREA, P.SMOKE, P.NDVI, P.NBR, P.ROAD_PROBABILITY,
-    P.ROAD_MASK, P.UAV_NDVI, *(P.burn_probability(h) for h in (1, 2, 3, 6)),
+    P.S2_STACK, *P.ARRIVAL_RASTERS, P.ACTIVE_FIRE, P.BURNED_AREA, P.BURN_SEVERITY, P.SMOKE, P.NDVI, P.NBR,
+    P.ROAD_PROBABILITY, P.ROAD_MASK, P.UAV_NDVI, *(P.burn_probability(h) for h in (1, 2, 3, 6)),
     P.FIRE_SPREAD_SUMMARY, P.ROUTING_SUMMARY,
 )
 

@@ -199,6 +199,7 @@ STAGE = Stage("satellite", Config, (
          optional=(P.S2_MASKS, P.S2_STACK_PRE), input_files=_fire_inputs, satellite_dependent=True,
          produces=(P.FIRE_VECTORS, P.FIRE_SUMMARY),
          may_produce=(P.ACTIVE_FIRE, P.ACTIVE_FIRE_AGREEMENT, P.ACTIVE_FIRE_ALGORITHM, P.BURNED_AREA, P.SMOKE,
-                      P.NDVI, P.NBR, P.NBR2, P.BAIS2, P.DNBR, P.RDNBR, P.DNBR_CLASS, P.FIRE_QUICKLOOK),
+                      P.NDVI, P.NBR, P.NBR2, P.BAIS2, P.DNBR, P.RDNBR, P.RBR, P.DNBR2,
+                      P.BURN_SEVERITY, P.FIRE_QUICKLOOK),
          description="active fire, burned area, smoke/plume, fire source, polygons, quicklooks"),
 ))
