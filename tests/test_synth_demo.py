@@ -248,3 +248,35 @@ def test_cli(demo, tmp_path, capsys):
     bad.write_text("x")
     assert main(["synth", "demo", "--out", str(bad)]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_pre_fire_passes_drive_the_change_detection(demo, tmp_path):
+    """The two pre-fire passes (no fire; one with the cloud moved, one clear) through the
+    bundled change-detection workflow: dNBR burned area against the truth, per-pixel dates
+    from both passes, USGS severity of the scar."""
+    import rasterio
+
+    from geofire.aoi import load_aoi
+    from geofire.stages.satellite_steps import run_fire_products, run_satellite
+    from geofire.workflow.loader import load_workflow
+    from geofire.workflow.runner import make_context
+
+    repo = Path(__file__).resolve().parents[1]
+    text = (repo / "workflows" / "demo-burn-severity.yaml").read_text()
+    text = text.replace("../data/demo", str(demo["aoi"].parent)).replace("../aoi/", str(repo / "aoi") + "/")
+    wf_path = tmp_path / "w.yaml"
+    wf_path.write_text(text)
+    wf = load_workflow(wf_path)
+    ctx = make_context(wf, "satellite", run_dir=tmp_path / "run", aoi=load_aoi(wf.aoi, crs=wf.crs), inputs={})
+    ctx.inputs.update(run_satellite(ctx))
+    out = run_fire_products(ctx)
+    summary = json.loads(out["fire_summary"].read_text())
+    assert summary["burned_area"]["method"] == "dnbr"
+    assert summary["validation"]["f1"] >= 0.93, summary["validation"]
+    assert [c["date"] for c in summary["pre_fire"]["composite"]] == ["20220814", "20220804"]
+    with rasterio.open(ctx.inputs["pre_fire_date"]) as ds:
+        dates = ds.read(1)
+    share = {d: float((dates == d).mean()) for d in (20220814, 20220804)}
+    assert share[20220814] > 0.5 and share[20220804] > 0.005  # the older pass fills the newer one's cloud (~1 %)
+    sev = summary["burn_severity_ha"]
+    assert sev["high severity"] > 0.8 * sum(sev.values())  # the demo scar is fully charred

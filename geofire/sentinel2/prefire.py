@@ -30,10 +30,12 @@ from geofire.grid import GeoGrid, open_raster
 from geofire.sentinel2.stack import MASK_CLEAR, MASK_NODATA, MASK_WATER, iter_blocks
 
 __all__ = ["PreFireCandidate", "find_pre_fire", "scenes_beside", "estimate_shift", "measure_alignment",
-           "composite_pre_fire", "MAX_SHIFT_PX", "PreFireComposite"]
+           "composite_pre_fire", "MAX_SHIFT_PX", "DATE_UNKNOWN", "PreFireComposite"]
 
 log = logging.getLogger(__name__)
 
+#: ``pre_fire_date`` value of a pixel taken from a scene without a known date (0 is "none")
+DATE_UNKNOWN = 1
 #: Largest offset (pixels) between a pre-fire and the post-fire scene that is still differenced.
 MAX_SHIFT_PX = 1.0
 #: Mask codes that count as a clear view of the ground (water is seen: it is just not vegetation).
@@ -246,7 +248,7 @@ class PreFireComposite:
 
 
 def composite_pre_fire(stacks: Sequence[tuple[Path, Path, datetime | None]], grid: GeoGrid, out_stack: Path,
-                       out_masks: Path, out_date: Path, *, block: int = 1024,
+                       out_masks: Path, out_date: Path, *, block: int = 1024, labels: Sequence[str] | None = None,
                        progress: Callable[[str], None] | None = None) -> PreFireComposite:
     """Per pixel, the latest clear observation of the candidate stacks.
 
@@ -259,9 +261,12 @@ def composite_pre_fire(stacks: Sequence[tuple[Path, Path, datetime | None]], gri
     out_stack, out_masks
         The composite's band stack and masks (the ``s2_stack`` / ``s2_masks`` layout).
     out_date
-        A uint32 raster of the date each pixel came from as ``YYYYMMDD`` (0: none).
+        A uint32 raster of the date each pixel came from as ``YYYYMMDD`` (0: none,
+        :data:`DATE_UNKNOWN`: from a scene whose date is not known).
     block
         Block size (pixels).
+    labels
+        The candidates' names for the record (default: the stack file names).
     progress
         Called with one message per block.
 
@@ -279,12 +284,12 @@ def composite_pre_fire(stacks: Sequence[tuple[Path, Path, datetime | None]], gri
         common = names if common is None else [n for n in common if n in names]
     if not common:
         raise InputDataError("satellite.pre_fire: the pre-fire scenes have no band in common")
-    dates = [int(t.strftime("%Y%m%d")) if t else 0 for _, _, t in stacks]
+    dates = [int(t.strftime("%Y%m%d")) if t else DATE_UNKNOWN for _, _, t in stacks]
+    names = list(labels) if labels is not None else [Path(s).name for s, _, _ in stacks]
     filled = np.zeros(len(stacks), dtype="int64")
     newest = next((t for _, _, t in stacks if t is not None), None)
     tags = {"SENSING_TIME": newest.strftime("%Y-%m-%dT%H:%M:%SZ") if newest else "",
-            "PRE_FIRE_COMPOSITE": json.dumps([{"scene": Path(s).name, "date": str(d)}
-                                              for (s, _, _), d in zip(stacks, dates, strict=True)])}
+            "PRE_FIRE_COMPOSITE": json.dumps([{"scene": n, "date": str(d)} for n, d in zip(names, dates, strict=True)])}
     srcs = [(open_raster(s), open_raster(m)) for s, m, _ in stacks]
     try:
         idx = [[list(ds.descriptions).index(n) + 1 for n in common] for ds, _ in srcs]
@@ -293,7 +298,8 @@ def composite_pre_fire(stacks: Sequence[tuple[Path, Path, datetime | None]], gri
                 BlockWriter(out_masks, grid, count=1, dtype="uint8", cog=False, tags={"CODES": MASK_CODES_TAG},
                             overview_resampling="nearest") as mw, \
                 BlockWriter(out_date, grid, count=1, dtype="uint32", nodata=0, overview_resampling="nearest",
-                            descriptions=["date of the pre-fire observation (YYYYMMDD; 0 none)"], tags=tags) as dw:
+                            descriptions=["date of the pre-fire observation (YYYYMMDD; 0 none, 1 unknown)"],
+                            tags=tags) as dw:
             for bi, (core, _, _) in enumerate(blocks):
                 shape = (int(core.height), int(core.width))
                 out = np.full((len(common), *shape), np.nan, dtype="float32")
@@ -322,8 +328,8 @@ def composite_pre_fire(stacks: Sequence[tuple[Path, Path, datetime | None]], gri
             ds.close()
             mds.close()
     n = grid.width * grid.height
-    used = {(datetime.strptime(str(d), "%Y%m%d").date().isoformat() if d else Path(s).name):
-            round(int(f) / n, 4) for (s, _, _), d, f in zip(stacks, dates, filled, strict=True) if f}
+    used = {(datetime.strptime(str(d), "%Y%m%d").date().isoformat() if d != DATE_UNKNOWN else name):
+            round(int(f) / n, 4) for name, d, f in zip(names, dates, filled, strict=True) if f}
     unfilled = round(1.0 - int(filled.sum()) / n, 4)
     log.info("pre-fire composite: %s; %.1f%% seen by none", used, 100 * unfilled)
     return PreFireComposite(common, used, unfilled if not math.isclose(unfilled, 0.0, abs_tol=1e-9) else 0.0)

@@ -18,9 +18,18 @@ The step functions are in :mod:`geofire.stages.satellite_steps`; the library cod
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import AwareDatetime, Field, ValidationInfo, field_validator, model_validator
+from pydantic import (
+    AwareDatetime,
+    BeforeValidator,
+    Discriminator,
+    Field,
+    Tag,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from geofire import products as P
 from geofire.config import Bool, Float, InputPath, Int, Section
@@ -93,12 +102,27 @@ class ValidationConfig(Section):
     product: Literal["burned_area", "active_fire"] = Field("burned_area", description="Which product to score")
 
 
+def _pre_fire_kind(v: Any) -> str:
+    return "auto" if isinstance(v, str) and v == "auto" else "scenes"
+
+
+def _as_list(v: Any) -> Any:
+    """One pre-fire scene is a list of one (``auto`` and lists pass through)."""
+    return v if v is None or v == "auto" or isinstance(v, list) else [v]
+
+
+#: ``auto`` or a list of scenes; the discriminator keeps a bad path's error to the list branch
+PreFireSpec = Annotated[
+    Annotated[Literal["auto"], Tag("auto")] | Annotated[list[InputPath], Tag("scenes")],
+    Discriminator(_pre_fire_kind), BeforeValidator(_as_list)]
+
+
 class Config(Section):
     """The `satellite` section of a workflow."""
 
     scene: InputPath = Field(description="Post-fire (or active-fire) Sentinel-2 scene: .SAFE folder or .zip, "
                                          "folder of band GeoTIFFs/COGs, multi-band GeoTIFF/ENVI, or STAC item/catalog")
-    pre_fire: Literal["auto"] | InputPath | list[InputPath] | None = Field(
+    pre_fire: PreFireSpec | None = Field(
         None, description="Pre-fire view for change detection (dNBR, RdNBR, RBR, severity): a scene, a list of "
                           "scenes, or auto (the earlier scenes beside satellite.scene: its folder or STAC catalog); "
                           "per pixel the latest clear observation is used, its date in rasters/pre_fire_date.tif")
@@ -175,7 +199,7 @@ def _scene_inputs(cfg: Config) -> list[Path]:
         from geofire.sentinel2.prefire import scenes_beside
 
         return [cfg.scene, *scenes_beside(cfg.scene)]
-    return [cfg.scene, *(pre if isinstance(pre, list) else [pre])]
+    return [cfg.scene, *pre]
 
 
 def _fire_inputs(cfg: Config) -> list[Path]:

@@ -59,6 +59,7 @@ def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | 
         log.info("pre-fire: using the newest %d of %d candidates", cfg.pre_fire_max_scenes, len(cands))
         cands = cands[:cfg.pre_fire_max_scenes]
     staged: list[tuple[Path, Path, datetime | None]] = []
+    labels: list[str] = []
     for k, cand in enumerate(cands):
         src = open_source(cand.path, band_names=cfg.band_names, dn_scale=cfg.dn_scale, dn_offset=cfg.dn_offset,
                           item_id=cand.item_id)
@@ -81,6 +82,7 @@ def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | 
             ms.unlink(missing_ok=True)
             continue
         staged.append((st, ms, src.info.sensing_time or cand.sensing_time))
+        labels.append(cand.label)
     if not staged:
         ctx.warn("no usable pre-fire scene: the burned area uses the single-image method", kind="skipped")
         return {}
@@ -88,7 +90,7 @@ def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | 
            P.PRE_FIRE_DATE: ctx.path("rasters/pre_fire_date.tif")}
     try:
         comp = composite_pre_fire(staged, grid, out[P.S2_STACK_PRE], out[P.S2_MASKS_PRE], out[P.PRE_FIRE_DATE],
-                                  block=cfg.block_size, progress=ctx.progress)
+                                  block=cfg.block_size, labels=labels, progress=ctx.progress)
     finally:
         for st, ms, _ in staged:
             st.unlink(missing_ok=True)

@@ -8,6 +8,9 @@ key                       file (relative to ``out_dir``)
 ========================  ==================================================================
 ``aoi``                   ``aoi.geojson`` (lon/lat polygon; same bytes as ``aoi/demo.geojson``)
 ``safe``                  ``S2A_MSIL2A_20220824T033541_N0510_R..._T48RXU_....SAFE`` (L2A, 12 bands + SCL)
+``safe_pre_fire_1``       ``pre_fire/S2A_MSIL2A_20220814...SAFE``: a pass 10 days before, no fire, the
+                          cloud 1 km away (for the change detection and its per-pixel composite)
+``safe_pre_fire_2``       ``pre_fire/S2A_MSIL2A_20220804...SAFE``: 20 days before, clear
 ``dem``                   ``dem.tif`` (30 m, float32 metres)
 ``uav_ortho``             ``uav/uav_ortho.tif`` (0.5 m, uint8 R,G,B,NIR; reflectance = DN/255)
 ``uav_road_mask``         ``uav/uav_road_mask.tif`` (0.5 m, uint8 1 = road)
@@ -50,14 +53,17 @@ from geofire.errors import InputDataError
 
 log = logging.getLogger(__name__)
 
-GENERATOR_VERSION = "2"  # 2: evacuees carry their travel mode
+GENERATOR_VERSION = "3"  # 2: evacuees carry their travel mode; 3: two pre-fire passes
 DEFAULT_SEED = 20220824
 PLATFORM = "Sentinel-2A"
 #: MGRS tile of the site: zone 48, band R, 100 km square X (easting 600-700 km), U.
 TILE = "T48RXU"
 STAMP = "generation.json"
 
-_KEYS = ("aoi", "safe", "uav_ortho", "uav_road_mask", "uav_road_lines", "roads", "dem",
+#: pre-fire passes: (days before the fire pass, cloud offset (u, v) in metres or None for clear)
+PRE_FIRE_PASSES: tuple[tuple[int, tuple[float, float] | None], ...] = ((10, (900.0, -700.0)), (20, None))
+
+_KEYS = ("aoi", "safe", "safe_pre_fire_1", "safe_pre_fire_2", "uav_ortho", "uav_road_mask", "uav_road_lines", "roads", "dem",
          "shelters", "evacuees", "truth", "truth_landcover", "truth_burned", "truth_active_fire",
          "truth_smoke")
 
@@ -300,6 +306,19 @@ def _generate_into(root: Path, seed: int) -> dict[str, Any]:
 
     out["shelters"] = _write_geojson(root / "shelters.geojson", "shelters", _points(shel, ["kind", "capacity"]))
     out["evacuees"] = _write_geojson(root / "evacuees.geojson", "evacuees", _points(evac, ["people", "mode"]))
+
+    # pre-fire passes (after everything else: they draw the scene noise after the fire pass's)
+    from datetime import timedelta
+
+    for k, (days, cloud_at) in enumerate(PRE_FIRE_PASSES, start=1):
+        when = S.SENSING_TIME - timedelta(days=days)
+        p_az, p_el = S.sun_position(when, clon, clat)
+        pre = S2.synthesize(world, p_az, p_el, pre_fire=True, cloud_offset_m=cloud_at)
+        (root / "pre_fire").mkdir(exist_ok=True)
+        out[f"safe_pre_fire_{k}"] = write_safe(root / "pre_fire", level="L2A", baseline=S2.BASELINE,
+                                               sensing_time=when, bands=pre.dn, crs=S.CRS_UTM,
+                                               transform_10m=g10.transform, tile=TILE, platform=PLATFORM,
+                                               scl=pre.scl)
 
     # labelled overview map
     from geofire.aoi import to_crs

@@ -80,13 +80,32 @@ def terrain_factor(dem: np.ndarray, res: float, sun_az: float, sun_el: float, we
     return np.clip(1.0 + weight * (cos_i / math.cos(zen) - 1.0), 0.6, 1.3).astype("float32")
 
 
-def synthesize(world: S.World, sun_az: float, sun_el: float) -> S2Result:
+def synthesize(world: S.World, sun_az: float, sun_el: float, *, pre_fire: bool = False,
+               cloud_offset_m: tuple[float, float] | None = (0.0, 0.0)) -> S2Result:
+    """One synthetic Sentinel-2 pass over the demo scene.
+
+    Parameters
+    ----------
+    world : World
+        The scenario.
+    sun_az, sun_el : float
+        Sun azimuth and elevation (degrees) of the pass.
+    pre_fire : bool, optional
+        A pass before the fire: no scar, no flames, no smoke.
+    cloud_offset_m : tuple of float or None, optional
+        Where the scenario's cloud sits, shifted by (u, v) metres; None: a pass without clouds.
+
+    Returns
+    -------
+    S2Result
+        Reflectance, DNs, SCL and the truth layers of the pass.
+    """
     g5, g10, g20 = S.scene_grid(5.0), S.scene_grid(10.0), S.scene_grid(20.0)
     x5, y5 = g5.cell_centres()
     u5, v5 = S.to_local(x5, y5)
     z5 = world.elevation(u5, v5)
     cov5 = world.cover(u5, v5, z5)
-    burned5 = world.burned(u5, v5, cov5)
+    burned5 = np.zeros(cov5.shape, dtype=bool) if pre_fire else world.burned(u5, v5, cov5)
     bright = block_mean(world.fields["bright"], 2)
     nir = block_mean(world.fields["nir"], 2)
 
@@ -124,14 +143,18 @@ def synthesize(world: S.World, sun_az: float, sun_el: float) -> S2Result:
 
     x10, y10 = g10.cell_centres()
     u10, v10 = S.to_local(x10, y10)
-    smoke = world.smoke_opacity(u10, v10)
+    smoke = np.zeros(u10.shape, "float32") if pre_fire else world.smoke_opacity(u10, v10)
     ws = np.array([smoke_weight(b) for b in BANDS], dtype="float32")[:, None, None]
     a_b = np.clip(smoke[None] * ws, 0.0, 0.95)
     refl = (1 - a_b) * refl + a_b * sp("smoke")
 
-    cloud = world.cloud_opacity(u10, v10)
-    off = world.cloud_shadow_offset(sun_az, sun_el)
-    shadow = world.cloud_opacity(u10, v10, offset=off) * (1 - cloud)
+    if cloud_offset_m is None:
+        cloud = shadow = np.zeros(u10.shape, "float32")
+    else:
+        cu, cv = cloud_offset_m
+        cloud = world.cloud_opacity(u10 - cu, v10 - cv)
+        off = world.cloud_shadow_offset(sun_az, sun_el)
+        shadow = world.cloud_opacity(u10 - cu, v10 - cv, offset=off) * (1 - cloud)
     refl = refl * (1 - 0.55 * shadow)[None]
     refl = (1 - cloud[None]) * refl + cloud[None] * sp("cloud")
 
@@ -145,7 +168,7 @@ def synthesize(world: S.World, sun_az: float, sun_el: float) -> S2Result:
 
     x20, y20 = g20.cell_centres()
     u20, v20 = S.to_local(x20, y20)
-    fire = world.fire_intensity(u20, v20)
+    fire = np.zeros(u20.shape, "float32") if pre_fire else world.fire_intensity(u20, v20)
     fire = np.where(fire >= FIRE_MIN_I, fire, 0.0).astype("float32")
     on = fire > 0
     native["B12"] = np.where(on, np.maximum(native["B12"], 0.35 + 1.3 * fire), native["B12"]).astype("float32")
