@@ -81,6 +81,8 @@ MAP_ANIMATION: Final = "animation_*"
 def burn_probability(hours: float) -> str:
     """The product name of the ensemble burn probability ``hours`` after the reference time.
 
+MAP_PDF: Final = "map_pdf"  # map.pdf: the QGIS project's A3 map sheet, printed by QGIS
+MAP_PNG: Final = "map_png"  # map.png: the same sheet as a picture
     Parameters
     ----------
     hours

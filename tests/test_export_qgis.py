@@ -66,7 +66,7 @@ def fixture_check(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("qgis")
     fx = make_fixture_run(tmp / "fixture" / "20260101T000000Z")
     export_run(fx.run_dir, "fixture", reference_time=REFERENCE_TIME, synthetic=True, inputs=fx.inputs,
-               options=ExportOptions(quicklooks=False, stac=False))
+               options=ExportOptions(quicklooks=False, stac=False, print_map=True, place="Fixture Valley"))
     return fx, run_qgis_check(fx.run_dir, "fixture", tmp)
 
 
@@ -154,6 +154,45 @@ def test_project_loads_and_renders(fixture_check):
     assert r["distinct_colours"] > 50
     assert r["red"] > 500 and r["green"] > 200 and r["yellow"] > 20  # fire/route, good roads, shelters
     assert Path(res["png_path"]).stat().st_size > 10_000
+
+
+def _pdf_pages_mm(pdf: Path) -> list[tuple[float, float]]:
+    """Page sizes (mm) from a PDF's ``/MediaBox`` entries (points, 1/72 in)."""
+    import re
+
+    boxes = re.findall(rb"/MediaBox\s*\[\s*([-\d.]+)\s+([-\d.]+)\s+([-\d.]+)\s+([-\d.]+)\s*\]", pdf.read_bytes())
+    return [(round((float(x1) - float(x0)) * 25.4 / 72, 1), round((float(y1) - float(y0)) * 25.4 / 72, 1))
+            for x0, y0, x1, y1 in boxes]
+
+
+def test_map_sheet_layout_and_print(fixture_check):
+    fx, res = fixture_check
+    sheet = res["project"]["layouts"]["Map"]
+    assert sheet["page_mm"] == [420.0, 297.0]  # A3 landscape
+    items = sheet["items"]
+    kinds = {k: v["class"] for k, v in items.items()}
+    assert kinds == {"main map": "QgsLayoutItemMap", "inset": "QgsLayoutItemMap", "legend": "QgsLayoutItemLegend",
+                     "scale bar": "QgsLayoutItemScaleBar", "north arrow": "QgsLayoutItemPicture",
+                     "title": "QgsLayoutItemLabel", "subtitle": "QgsLayoutItemLabel", "credits": "QgsLayoutItemLabel",
+                     "inset title": "QgsLayoutItemLabel", "synthetic stamp": "QgsLayoutItemLabel"}
+    assert items["title"]["text"] == "Fixture Valley"
+    assert "valid 2022-08-24 06:00 to" in items["subtitle"]["text"] and "05:40 UTC" in items["subtitle"]["text"]
+    assert "SYNTHETIC" in items["synthetic stamp"]["text"]
+    assert "EPSG:32648" in items["credits"]["text"]
+    assert items["legend"]["linked_map"] == "main map" and items["legend"]["filter_by_map"]
+    assert items["scale bar"]["linked_map"] == "main map" and items["north arrow"]["linked_map"] == "main map"
+    assert items["inset"]["overviews"] == ["main map"] and items["inset"]["scale"] > items["main map"]["scale"]
+    assert "Fire isochrones" in items["inset"]["keep_layers"]
+    rep = json.loads((fx.run_dir / "validation.json").read_text())["map_sheet"]
+    assert rep["written"] and rep["pdf"] == 0 and rep["png"] == 0
+    assert rep["png_ink"] > 0.2  # a map, not a white page
+    pdf = fx.run_dir / "map.pdf"
+    assert pdf.read_bytes()[:5] == b"%PDF-" and pdf.stat().st_size > 50_000
+    assert {(round(w), round(h)) for w, h in _pdf_pages_mm(pdf)} == {(420, 297)}  # A3 landscape
+    from PIL import Image
+
+    with Image.open(fx.run_dir / "map.png") as im:
+        assert abs(im.width / im.height - 420 / 297) < 0.01 and im.width >= 2400  # 150 dpi
 
 
 def _demo_run() -> tuple[Path, str] | None:

@@ -113,12 +113,13 @@ def _maplayer(lyr: ProjectLayer) -> ET.Element:
 def write_qgis_project(path: str | Path, layers: Sequence[ProjectLayer], *, title: str, crs: Any,
                        extent: Sequence[float], groups: Sequence[str],
                        time_range: tuple[datetime, datetime] | None = None,
-                       time_step_minutes: float = 30.0) -> Path:
+                       time_step_minutes: float = 30.0, layouts: ET.Element | None = None) -> Path:
     """Write a ``.qgz`` (or ``.qgs`` if the suffix says so) holding ``layers``.
 
     ``groups``: layer-tree group names, top first; each layer goes in its ``group`` in the
     order given (the first layer of a group is drawn on top). ``time_range``: the Temporal
-    Controller's range (UTC), stepped every ``time_step_minutes``.
+    Controller's range (UTC), stepped every ``time_step_minutes``. ``layouts``: a
+    ``<Layouts>`` element (print layouts, :func:`geofire.export.qgis_layout.layout_element`).
     """
     dst = Path(path)
     now = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S")
@@ -174,6 +175,8 @@ def write_qgis_project(path: str | Path, layers: Sequence[ProjectLayer], *, titl
         fmt = "%Y-%m-%dT%H:%M:%SZ"
         ET.SubElement(tr, "start").text = time_range[0].astimezone(UTC).strftime(fmt)
         ET.SubElement(tr, "end").text = time_range[1].astimezone(UTC).strftime(fmt)
+    if layouts is not None:
+        root.append(layouts)
     ET.indent(root, space=" ")
     xml = "<!DOCTYPE qgis PUBLIC 'http://mrcc.com/qgis.dtd' 'SYSTEM'>\n" + ET.tostring(root, encoding="unicode")
     with atomic_output(dst) as tmp:

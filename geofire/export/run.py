@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -68,6 +68,11 @@ class ExportOptions:
         Resolution of the quicklooks (dots per inch).
     geojson_precision : int
         Decimal places of the GeoJSON coordinates (degrees).
+    place : str
+        The place named in the map sheet's title (default: the workflow name).
+    print_map : bool
+        Print the project's map sheet to ``map.pdf`` and ``map.png`` with QGIS, where PyQGIS
+        is installed (the layout is in the project either way).
     """
 
     gpkg: bool = True
@@ -82,6 +87,8 @@ class ExportOptions:
     strict: bool = False
     dpi: int = 120
     geojson_precision: int = 7
+    place: str = ""
+    print_map: bool = False  # the workflow's outputs section turns it on
 
 
 def find_rasters(run_dir: Path, inputs: Mapping[str, Path] | None = None) -> list[Path]:
@@ -353,14 +360,60 @@ def _export_project(ex: _Export, layers: Mapping[str, Any], styles: Mapping[str,
                                           geom, wkb))
     for p, st in raster_styles.items():
         rel = p.resolve().relative_to(ex.run.resolve()).as_posix()
-        vis = p.stem in ("fire_arrival", "s2_stack")
+        # isochrones (vector, time-aware) show the forecast; the arrival raster only without them
+        vis = p.stem == "s2_stack" or (p.stem == "fire_arrival" and L.FIRE_ISOCHRONES not in layers)
         title = st.description if p.stem != "s2_stack" else "Sentinel-2 true colour"
         plist.append(ProjectLayer(p.stem, "raster", f"./{rel}", "gdal", st, infos[p].crs_wkt,
                                   infos[p].bounds, "Rasters", title, visible=vis))
     title = f"geofire: {ex.name}" + (" (synthetic inputs)" if ex.synthetic else "")
+    time_range = _time_range(ex.reference_time, layers, observed_at)
     ex.out["qgis_project"] = write_qgis_project(ex.run / f"{ex.name}.qgz", plist, title=title, crs=crs, extent=extent,
-                                                groups=[*GROUPS, "Rasters"],
-                                                time_range=_time_range(ex.reference_time, layers, observed_at))
+                                                groups=[*GROUPS, "Rasters"], time_range=time_range,
+                                                layouts=_layouts(ex, crs, extent, layers, infos, observed_at, plist))
+    if ex.opts.print_map:
+        _print_map(ex)
+
+
+def _layouts(ex: _Export, crs: Any, extent: tuple[float, float, float, float], layers: Mapping[str, Any],
+             infos: Mapping[Path, _RasterInfo], observed_at: datetime | None, plist: Sequence[Any]) -> Any:
+    """The project's print layout: the A3 map sheet of the run."""
+    from pyproj import CRS
+
+    import geofire
+    from geofire.export.qgis_layout import MapSheet, default_credits, layout_element
+    from geofire.export.qgis_project import srs_element
+
+    valid_to = ex.reference_time + timedelta(hours=3)
+    if L.FIRE_ISOCHRONES in layers and "valid_at" in layers[L.FIRE_ISOCHRONES] and len(layers[L.FIRE_ISOCHRONES]):
+        valid_to = layers[L.FIRE_ISOCHRONES]["valid_at"].max().to_pydatetime()
+    stems = {p.stem for p in infos}
+    sources = [s for s, present in (
+        ("Sentinel-2 L2A reflectance", "s2_stack" in stems),
+        ("UAV orthomosaic (road extraction)", "road_probability" in stems),
+        ("road network", L.ROAD_EDGES in layers),
+        ("evacuees and shelters as given in the workflow", L.EVACUEES in layers or L.SHELTERS in layers)) if present]
+    c = CRS.from_user_input(crs)
+    auth = c.to_authority()
+    sheet = MapSheet(place=ex.opts.place or ex.name, valid_from=ex.reference_time, valid_to=valid_to,
+                     observed_at=observed_at, synthetic=ex.synthetic,
+                     credits=default_credits(crs_authid=f"{auth[0]}:{auth[1]}" if auth else c.name,
+                                             synthetic=ex.synthetic, sources=sources))
+    inset = [lyr.layer_id for lyr in plist if lyr.name in (L.FIRE_ISOCHRONES, L.ROAD_EDGES, "s2_stack")]
+    return layout_element(sheet, extent=extent, crs=srs_element(crs), inset_crs=srs_element(crs), inset_layers=inset,
+                          version=getattr(geofire, "__version__", ""))
+
+
+def _print_map(ex: _Export) -> None:
+    """``map.pdf`` and ``map.png`` (``map_pdf``, ``map_png``) of the project's map sheet, printed
+    by QGIS where it is installed; what happened goes into ``validation.json``."""
+    from geofire.export import qgis_render
+
+    ex.say("printing the map sheet with QGIS")
+    rep = qgis_render.export_layout(ex.out["qgis_project"], ex.run / "map.pdf", ex.run / "map.png")
+    ex.report["map_sheet"] = rep
+    for key, f in (("map_pdf", "map.pdf"), ("map_png", "map.png")):
+        if rep.get("written") and (ex.run / f).exists():
+            ex.out[key] = ex.run / f
 
 
 def _time_range(reference_time: datetime, layers: Mapping[str, Any],

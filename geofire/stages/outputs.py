@@ -3,7 +3,8 @@
 The step runs last. It gathers whatever the earlier steps wrote (``work/fire.gpkg``,
 ``work/road_graph.gpkg``, ``work/fire_spread.gpkg``, ``work/routing.gpkg``, ``rasters/*.tif``,
 ``routes.geojson``; any may be missing) and writes ``NAME.gpkg`` (styled layers),
-``fire.geojson`` (RFC 7946), ``NAME.qgz`` (QGIS project), ``quicklooks/map_*.png`` and
+``fire.geojson`` (RFC 7946), ``NAME.qgz`` (QGIS project with an A3 print layout; ``map.pdf`` and
+``map.png`` printed from it where PyQGIS is installed), ``quicklooks/map_*.png`` and
 ``quicklooks/map_fire_routes.gif``, ``validation.json`` (GeoJSON and COG checks), and sidecar
 ``rasters/*.qml`` styles. The STAC catalog (``catalog.json`` + ``item.json`` in the run
 folder, ``outputs/NAME/catalog.json`` for the AOI) is written by a success hook once the whole
@@ -51,6 +52,10 @@ class Config(Section):
     dpi: Int = Field(120, ge=50, le=400, description="Resolution of the PNG quicklooks, dots per inch")
     geojson_precision: Int = Field(7, ge=1, le=7, description="Decimals of lon/lat in GeoJSON (7 = about 1 cm)")
     stac: Bool = Field(True, description="Write the STAC catalog (run item + outputs/NAME/catalog.json)")
+    place: str = Field("", max_length=200, description="The place named in the map sheet's title (default: the "
+                       "workflow name)")
+    print_map: Bool = Field(True, description="Print the QGIS project's A3 map sheet to map.pdf and map.png with "
+                            "QGIS where PyQGIS is installed (the sheet is in NAME.qgz either way)")
     fix_cogs: Bool = Field(
         False, description="Rewrite a raster that is not a valid COG as one, in place (changes an earlier step's "
         "output, so that step reruns next time; default: report it in validation.json)")
@@ -77,7 +82,7 @@ STAGE = Stage("outputs", Config, (
         sections=("outputs", "name", "synthetic"),
         optional=_READS,
         produces=(P.EXPORT_VALIDATION,),
-        may_produce=(P.GPKG, P.FIRE_GEOJSON, P.QGIS_PROJECT, P.MAP_QUICKLOOK, P.MAP_ANIMATION),
+        may_produce=(P.GPKG, P.FIRE_GEOJSON, P.QGIS_PROJECT, P.MAP_QUICKLOOK, P.MAP_ANIMATION, P.MAP_PDF, P.MAP_PNG),
         description="styled GeoPackage, RFC 7946 GeoJSON, COG checks, QGIS project, quicklooks",
     ),
 ), on_success=(_write_stac,))

@@ -82,6 +82,33 @@ def label_facts(lyr):
         return {"field": None}
 
 
+def layout_facts(proj):
+    """Every print layout: page size (mm) and its items by id (class, size, what they show)."""
+    out = {}
+    for lay in proj.layoutManager().printLayouts():
+        page = lay.pageCollection().page(0)
+        items = {}
+        for it in lay.items():
+            if not hasattr(it, "id") or not it.id():
+                continue
+            e = {"class": type(it).__name__, "size": [round(it.sizeWithUnits().width(), 1),
+                                                     round(it.sizeWithUnits().height(), 1)]}
+            if hasattr(it, "currentText"):
+                e["text"] = it.currentText()
+            if hasattr(it, "linkedMap") and it.linkedMap() is not None:
+                e["linked_map"] = it.linkedMap().id()
+            if type(it).__name__ == "QgsLayoutItemLegend":
+                e["filter_by_map"] = bool(it.legendFilterByMapEnabled())
+            if type(it).__name__ == "QgsLayoutItemMap":
+                e["keep_layers"] = [lyr.name() for lyr in it.layers()]
+                e["overviews"] = [o.linkedMap().id() for o in it.overviews().asList() if o.linkedMap()]
+                e["scale"] = round(it.scale())
+            items[it.id()] = e
+        out[lay.name()] = {"page_mm": [round(page.pageSize().width(), 1), round(page.pageSize().height(), 1)],
+                           "items": items}
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("run_dir")
@@ -165,6 +192,7 @@ def main():
         rng = tset.temporalRange()
         res["project"]["time_range"] = [rng.begin().toString("yyyy-MM-ddTHH:mm:ss"),
                                         rng.end().toString("yyyy-MM-ddTHH:mm:ss")]
+        res["project"]["layouts"] = layout_facts(proj)
 
         # ---- render the visible layers --------------------------------------------------
         layers = proj.layerTreeRoot().checkedLayers()
