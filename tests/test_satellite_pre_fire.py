@@ -141,3 +141,63 @@ def test_pre_fire_auto_end_to_end_leaves_a_misaligned_pass_out_and_says_so(tmp_p
     # two clear summer passes of an unburned landscape: no change to call burned
     with rasterio.open(out / "latest/rasters/burned_area.tif") as ds:
         assert (ds.read(1) == 1).sum() == 0
+
+
+def test_pixels_no_pre_fire_pass_saw_use_the_single_image_rule(tmp_path):
+    """A post-fire char patch under the pre-fire pass's no-data is still mapped burned (by the
+    single-image rule), and the summary says how much was decided that way."""
+    from geofire.fire.products import FireParams, compute_fire_products
+
+    grid = GeoGrid(60, 60, Affine(20, 0, 500000, 0, -20, 5000000), "EPSG:32633")
+    win = rasterio.windows.Window(0, 0, 60, 60)
+    veg = {"B08": 0.30, "B11": 0.20, "B12": 0.09}
+    char = {"B08": 0.12, "B11": 0.16, "B12": 0.19}
+
+    def stack(name: str, scar: tuple[slice, slice] | None, hole: tuple[slice, slice] | None) -> Path:
+        p = tmp_path / f"{name}.tif"
+        rng = np.random.default_rng(len(name))
+        with BlockWriter(p, grid, count=3, descriptions=list(veg), cog=False) as w:
+            for i, b in enumerate(veg, start=1):
+                a = np.full(grid.shape, veg[b], "float32") + rng.normal(0, 0.005, grid.shape).astype("float32")
+                if scar is not None:
+                    a[scar] = char[b]
+                if hole is not None:
+                    a[hole] = np.nan
+                w.write(a, win, band=i)
+        return p
+
+    scar = (slice(10, 50), slice(10, 50))
+    hole = (slice(0, 60), slice(30, 60))  # the pre-fire pass saw only the left half
+    post = stack("post", scar, None)
+    pre = stack("pre", None, hole)
+    res = compute_fire_products(post, None, tmp_path / "r", FireParams(active_fire_enabled=False, quicklooks=False,
+                                                                       smoke_enabled=False),
+                                pre_stack_path=pre)
+    with rasterio.open(res.rasters["burned_area"]) as ds:
+        codes = ds.read(1)
+    assert (codes[12:48, 12:28] == 1).all()  # seen before and after: the change rule
+    assert (codes[12:48, 32:48] == 1).all()  # no pre-fire view: the single-image rule
+    assert (codes[:8] == 0).all()
+    ba = res.summary["burned_area"]
+    assert ba["method"] == "dnbr"
+    assert ba["single_image_where_no_pre_fire_view"]["ha"] == pytest.approx(60 * 30 * 400 / 1e4, rel=0.01)
+
+
+def test_a_pre_fire_scene_in_another_crs_is_read_onto_the_grid_and_lines_up(tmp_path, capsys):
+    """Pre-fire pass exported in EPSG:4326 as true colour + B8 + B12, post-fire pass the L1C
+    GeoTIFF in UTM: both land on the AOI grid, the pair lines up, nothing is called burned."""
+    from test_satellite_band_layouts import _slovenia_4326
+
+    pre = _slovenia_4326(tmp_path / "pre_export.tif", scene=4)
+    wf = tmp_path / "w.yaml"
+    wf.write_text(f"name: crs\naoi: {_aoi(tmp_path)}\ncrs: EPSG:32633\nreference_time: 2015-07-27T12:00:00Z\n"
+                  f"resolution_m: 10\nmargin_m: 0\nsatellite:\n  scene: {DATA / 'DERIVED_slovenia_L1C_scene3.tif'}\n"
+                  f"  sensing_time: 2015-07-27T10:00:00Z\n  pre_fire: {pre}\n  active_fire: {{enabled: false}}\n")
+    out = tmp_path / "out"
+    assert main(["-q", "run", str(wf), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "offset from the post-fire scene" not in err
+    summary = json.loads((out / "latest/work/fire_summary.json").read_text())
+    assert summary["burned_area"]["method"] == "dnbr"
+    with rasterio.open(out / "latest/rasters/burned_area.tif") as ds:
+        assert (ds.read(1) == 1).sum() == 0

@@ -231,6 +231,8 @@ class _Plan:
     skipped_products: dict[str, str] = field(default_factory=dict)
     #: the burned-area rule fitted on a decimated read of the whole scene
     burn_fit: burned.BurnFit | None = None
+    #: with a change method: the single-image rule for pixels no pre-fire pass saw (None: none can run)
+    burn_fit_post: burned.BurnFit | None = None
     #: the pre-fire stack's tags (its composite's dates)
     pre_tags: dict[str, str] = field(default_factory=dict)
 
@@ -250,6 +252,7 @@ class _Accumulators:
     b12_sample: list[np.ndarray] = field(default_factory=list)
     fire_b12: dict[tuple[int, int], float] = field(default_factory=dict)
     burn_thr: float | None = None
+    single_image_px: int = 0  # change method: pixels the single-image rule decided (no pre-fire view)
 
     @classmethod
     def allocate(cls, plan: _Plan) -> _Accumulators:
@@ -457,10 +460,33 @@ def _process_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers:
         blk = burned.classify(bands_c, pre=pre_c if plan.method in burned.CHANGE_METHODS else None,
                               unobserved=unobs, method=plan.method, fit=plan.burn_fit,
                               threshold=params.burned_threshold, nir=params.nir_band)
+        if plan.burn_fit_post is not None and pre_c is not None:
+            blk = _single_image_where_unseen(plan, params, acc, blk, bands_c, pre_c, unobs)
         sl = core.toslices()
         acc.burn_raw[sl] = blk.raw
         acc.burn_idx_valid[sl] = blk.valid
         acc.burn_conf[sl] = np.round(blk.confidence * 254).astype("uint8")
+
+
+def _single_image_where_unseen(plan: _Plan, params: FireParams, acc: _Accumulators, blk: burned.BurnBlock,
+                               bands_c: dict[str, np.ndarray], pre_c: dict[str, np.ndarray],
+                               unobs: np.ndarray) -> burned.BurnBlock:
+    """Where no pre-fire pass saw the ground (the composite is empty there) but the post-fire
+    scene did, the single-image rule decides: better than leaving a possible burn unobserved."""
+    assert plan.burn_fit_post is not None
+    pre_seen = np.ones(unobs.shape, dtype=bool)
+    for v in pre_c.values():
+        pre_seen &= np.isfinite(v)
+    gap = ~pre_seen & ~unobs
+    if not gap.any():
+        return blk
+    post = burned.classify(bands_c, unobserved=~gap, method=plan.burn_fit_post.method, fit=plan.burn_fit_post,
+                           nir=params.nir_band)
+    use = gap & post.valid
+    acc.single_image_px += int(use.sum())
+    return burned.BurnBlock(raw=np.where(use, post.raw, blk.raw), valid=blk.valid | use,
+                            index=np.where(use, post.index, blk.index),
+                            confidence=np.where(use, post.confidence, blk.confidence), excluded=blk.excluded)
 
 
 def _active_fire_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter],
@@ -518,9 +544,11 @@ def _change_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers: 
     acc.severity[core.toslices()] = indices.dnbr_classes(d)
 
 
-def _fit_burned(stack_path: Path, masks_path: Path | None, plan: _Plan, params: FireParams) -> burned.BurnFit:
+def _fit_burned(stack_path: Path, masks_path: Path | None, plan: _Plan,
+                params: FireParams) -> tuple[burned.BurnFit, burned.BurnFit | None]:
     """The burned-area rule fitted on a decimated read of the whole scene (<= ~4 Mpx), so a
-    scene-wide statistic needs no second pass over the blocks."""
+    scene-wide statistic needs no second pass over the blocks; with a change method also the
+    single-image rule for the pixels no pre-fire pass saw."""
     assert plan.method is not None
     step = max(1, int(math.ceil(math.sqrt(plan.grid.width * plan.grid.height / 4e6))))
     h, w = math.ceil(plan.grid.height / step), math.ceil(plan.grid.width / step)
@@ -541,7 +569,16 @@ def _fit_burned(stack_path: Path, masks_path: Path | None, plan: _Plan, params: 
         unobs |= smoke.smoke_mask(bands)
     sample = burned.sample_for_fit(bands, pre=pre, unobserved=unobs, method=plan.method, max_pixels=200_000,
                                    nir=params.nir_band)
-    return burned.fit([sample], plan.method)
+    post_fit = None
+    if plan.method in burned.CHANGE_METHODS:
+        try:
+            post_method = burned.choose_method(plan.present, None, "auto", params.nir_band)
+        except MissingBandsError:
+            post_method = None
+        if post_method is not None:
+            post_fit = burned.fit([burned.sample_for_fit(bands, unobserved=unobs, method=post_method,
+                                                         max_pixels=200_000, nir=params.nir_band)], post_method)
+    return burned.fit([sample], plan.method), post_fit
 
 
 def _write_agreement(out_dir: Path, plan: _Plan, params: FireParams, fire_count: np.ndarray) -> Path:
@@ -678,6 +715,9 @@ def _summary(plan: _Plan, params: FireParams, acc: _Accumulators, clusters: list
                            "confidence": round(c.confidence, 3)} for c in clusters[:20]],
         "burned_area": ({**(plan.burn_fit.describe() if plan.burn_fit else {}),
                          "method": plan.method, "threshold": acc.burn_thr, "mmu_m2": params.mmu_m2,
+                         **({"single_image_where_no_pre_fire_view": {
+                             **plan.burn_fit_post.describe(), "ha": round(acc.single_image_px * pa / 1e4, 3)}}
+                            if plan.burn_fit_post is not None and acc.single_image_px else {}),
                          "area_ha": round(float((ba_codes == 1).sum()) * pa / 1e4, 3),
                          "unobserved_ha": round(float((ba_codes == 255).sum()) * pa / 1e4, 3)}
                         if ba_codes is not None else None),
@@ -695,7 +735,7 @@ def _compute(stack_path: Path, masks_path: Path | None, out_dir: Path, params: F
     plan = _plan(stack_path, params, pre_stack_path)
     try:
         if plan.method is not None:
-            plan.burn_fit = _fit_burned(stack_path, masks_path, plan, params)
+            plan.burn_fit, plan.burn_fit_post = _fit_burned(stack_path, masks_path, plan, params)
         acc = _Accumulators.allocate(plan)
         writers, rasters = _open_writers(plan, params, out_dir)
         _write_blocks(stack_path, masks_path, plan, params, acc, writers, progress)

@@ -249,6 +249,7 @@ class PreFireComposite:
 
 def composite_pre_fire(stacks: Sequence[tuple[Path, Path, datetime | None]], grid: GeoGrid, out_stack: Path,
                        out_masks: Path, out_date: Path, *, block: int = 1024, labels: Sequence[str] | None = None,
+                       obscured: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None,
                        progress: Callable[[str], None] | None = None) -> PreFireComposite:
     """Per pixel, the latest clear observation of the candidate stacks.
 
@@ -267,6 +268,10 @@ def composite_pre_fire(stacks: Sequence[tuple[Path, Path, datetime | None]], gri
         Block size (pixels).
     labels
         The candidates' names for the record (default: the stack file names).
+    obscured
+        Given one candidate block's bands (name -> reflectance), True where the ground is not
+        seen although the masks say clear (a scene without SCL: cloud, smoke or snow found from
+        the spectra). Those pixels are taken from an older pass.
     progress
         Called with one message per block.
 
@@ -312,6 +317,8 @@ def composite_pre_fire(stacks: Sequence[tuple[Path, Path, datetime | None]], gri
                     vals = ds.read(bidx, window=core).astype("float32")
                     m = mds.read(1, window=core)
                     take = todo & np.isin(m, _CLEAR) & np.isfinite(vals).all(axis=0)
+                    if obscured is not None and take.any():
+                        take &= ~obscured(dict(zip(common, vals, strict=True)))
                     out[:, take] = vals[:, take]
                     mask[take] = m[take]
                     when[take] = dates[k]

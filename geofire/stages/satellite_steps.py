@@ -8,7 +8,10 @@ import math
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
+
 from geofire import products as P
+from geofire.fire import guards, smoke
 from geofire.fire.products import FireParams, compute_fire_products, write_summary, write_vectors
 from geofire.fire.validation import score_against_reference
 from geofire.sentinel2.ingest import ingest
@@ -46,6 +49,16 @@ def run_satellite(ctx: StepContext[Config]) -> dict[str, Path]:
 
 def _extra_tags(ctx: StepContext[Config]) -> dict[str, str]:
     return {"SYNTHETIC": "yes"} if ctx.synthetic else {}
+
+
+def _obscured(bands: dict[str, np.ndarray]) -> np.ndarray:
+    """Pre-fire pixels whose ground is hidden by what the spectra show (cloud, shadow, snow,
+    smoke), also where the scene had no SCL: an older pass fills them."""
+    shape = next(iter(bands.values())).shape
+    hidden, _ = guards.split(guards.exclusions(bands), shape)
+    if set(smoke.SMOKE_REQUIRED) <= set(bands):
+        hidden = hidden | smoke.smoke_mask(bands)
+    return hidden
 
 
 def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | None) -> dict[str, Path]:
@@ -90,7 +103,7 @@ def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | 
            P.PRE_FIRE_DATE: ctx.path("rasters/pre_fire_date.tif")}
     try:
         comp = composite_pre_fire(staged, grid, out[P.S2_STACK_PRE], out[P.S2_MASKS_PRE], out[P.PRE_FIRE_DATE],
-                                  block=cfg.block_size, labels=labels, progress=ctx.progress)
+                                  block=cfg.block_size, labels=labels, obscured=_obscured, progress=ctx.progress)
     finally:
         for st, ms, _ in staged:
             st.unlink(missing_ok=True)
@@ -98,7 +111,8 @@ def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | 
     ctx.progress("pre-fire view: " + ", ".join(f"{d} {f:.0%}" for d, f in comp.dates.items()))
     if comp.unfilled > 0.01:
         ctx.warn(f"{comp.unfilled:.0%} of the grid has no clear pre-fire view in the {len(staged)} pre-fire "
-                 "scene(s) (cloud, shadow or no data there): the change detection leaves it unobserved",
+                 "scene(s) (cloud, smoke, shadow or no data there): the burned area there comes from the "
+                 "post-fire scene alone (the single-image rule), without severity classes",
                  kind="partial")
     return out
 
