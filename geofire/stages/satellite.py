@@ -79,10 +79,11 @@ class ActiveFireConfig(Section):
 class BurnedAreaConfig(Section):
     """Burned-area mapping."""
 
-    method: Literal["auto", "nbr2", "nbr", "dnbr"] = Field(
-        "auto", description="auto: dNBR with a pre-fire scene, else NBR2 (B11/B12), else NBR")
-    threshold: Float | None = Field(None, description="Override the literature threshold (dNBR >= 0.10, "
-                                                       "NBR2 < 0, NBR < 0.10); leave unset")
+    method: Literal["auto", "adaptive", "dnbr", "nbr2", "nbr"] = Field(
+        "auto", description="auto: dnbr with a pre-fire view, else adaptive (the scene's own NBR2/NBR histogram, "
+                            "accepted only below the published breaks); nbr2 (< 0) and nbr (< 0.10) are fixed rules")
+    threshold: Float | None = Field(None, description="Override the threshold (dNBR >= 0.10, NBR2 < 0, NBR < 0.10, "
+                                                       "or the adaptive rule's fitted one); leave unset")
     min_mapping_unit_m2: Float = Field(
         10000.0, ge=0, description="Patches and holes smaller than this are removed/filled")
 
