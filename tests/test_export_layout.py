@@ -77,6 +77,11 @@ def test_export_writes_the_layout_into_the_project(tmp_path, monkeypatch):
         root = ET.fromstring(zf.read("fixture.qgs"))
     titles = [i.get("labelText") for i in root.iter("LayoutItem") if i.get("id") == "title"]
     assert titles == ["Here"]
+    names = [m.findtext("layername") for m in root.iter("maplayer")]
+    assert len(names) == len(set(names)) > 10, names  # no two layers share a name
+    legend = next(i for i in root.iter("LayoutItem") if i.get("id") == "legend")
+    listed = [e.get("name") for e in legend.iter("layer-tree-layer")]
+    assert "Sentinel-2 true colour" not in listed and "Escape routes" in listed and "Fire isochrones" in listed
     # no QGIS: nothing printed, and validation.json says why
     assert "map_pdf" not in out and not (fx.run_dir / "map.pdf").exists()
     rep = json.loads((fx.run_dir / "validation.json").read_text())["map_sheet"]

@@ -105,7 +105,7 @@ def test_styles_are_ours_not_qgis_random_defaults(fixture_check):
     assert _layer_colours(cats["poor"]["symbol"])[-1] == "#ffffff"  # white
     route = vec["routes"]["renderer"]["categories"]["true"]["symbol"]
     colours = _layer_colours(route)
-    assert "#dc0000" in colours and "#145aff" in colours  # red line, blue start marker
+    assert "#003cdc" in colours and "#145aff" in colours  # blue line (not a fire red), blue start marker
     marker_line = next(sl for sl in route if sl["class"] == "MarkerLine")
     assert marker_line["placement"] in (3, 8)  # FirstVertex: enum value 3 in QGIS 3.22, flag 0x8 from 3.24
     ranges = vec["fire_isochrones"]["renderer"]["ranges"]

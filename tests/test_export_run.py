@@ -86,7 +86,7 @@ def test_paper_colours(exported):
     assert shelter == "255,215,0,255"  # yellow
     route = _renderer(out, "routes")
     lines = [p.get("v") for p in route.iter("prop") if p.get("k") == "line_color"]
-    assert "220,0,0,255" in lines  # red line
+    assert "0,60,220,255" in lines  # blue line: routes stand apart from the fire's reds and yellows
     start = route.find(".//layer[@class='MarkerLine']")
     assert start.find("prop[@k='placement']").get("v") == "firstvertex"
     assert start.find(".//layer[@class='SimpleMarker']/prop[@k='color']").get("v") == "20,90,255,255"  # blue start
@@ -117,8 +117,8 @@ def test_eta_label_known_answer(exported):
     for _, r in df.iterrows():
         eta = r["eta"]
         minutes = r["travel_time_s"] / 60.0
-        assert r["eta_label"] == f"ETA {eta:%H:%M} UTC ({minutes:.1f} min)"
-    assert df["eta_label"].iloc[0] == "ETA 06:08 UTC (8.1 min)"  # 486.8 s after 06:00:00
+        assert r["eta_label"] == f"ETA {eta:%d %b %H:%M} UTC ({minutes:.1f} min)"
+    assert df["eta_label"].iloc[0] == "ETA 24 Aug 06:08 UTC (8.1 min)"  # 486.8 s after 06:00:00
 
 
 def test_fire_geojson_is_rfc7946(exported):

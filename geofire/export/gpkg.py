@@ -169,7 +169,7 @@ def _eta_labels(gdf: Any, reference_time: datetime | None) -> list[str | None]:
             continue
         ts = pd.Timestamp(eta)
         ts = ts.tz_localize("UTC") if ts.tzinfo is None else ts.tz_convert("UTC")
-        text = f"ETA {ts:%H:%M} UTC"
+        text = f"ETA {ts:%d %b %H:%M} UTC"
         if dur is not None:
             text += f" ({_minutes_label(dur)})"
         labels.append(text)

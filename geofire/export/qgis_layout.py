@@ -166,7 +166,8 @@ def _map(item_id: str, box: tuple[float, float, float, float], extent: Sequence[
 
 
 def layout_element(sheet: MapSheet, *, extent: Sequence[float], crs: ET.Element, inset_crs: ET.Element,
-                   inset_layers: Sequence[str] = (), version: str = "") -> ET.Element:
+                   inset_layers: Sequence[str] = (), legend_tree: ET.Element | None = None,
+                   version: str = "") -> ET.Element:
     """The project's ``<Layouts>`` element with the one map sheet.
 
     Parameters
@@ -179,6 +180,9 @@ def layout_element(sheet: MapSheet, *, extent: Sequence[float], crs: ET.Element,
         ``<spatialrefsys>`` of the project CRS, one copy per map item.
     inset_layers : sequence of str, optional
         Ids of the project layers the inset shows, top first (default: the visible layers).
+    legend_tree : xml.etree.ElementTree.Element or None, optional
+        The legend's own ``<layer-tree-group>`` (the layers it lists); default: the project's
+        layer tree.
     version : str, optional
         Written into the credits line when given (``geofire <version>``).
 
@@ -228,6 +232,8 @@ def layout_element(sheet: MapSheet, *, extent: Sequence[float], crs: ET.Element,
                    fontColor="#000000", background="true", frame="true", outlineWidthM="0.2,mm")
     legend.append(_colour("FrameColor", (120, 120, 120, 255)))
     legend.append(_colour("BackgroundColor", (255, 255, 255, 255)))
+    if legend_tree is not None:
+        legend.append(legend_tree)
     styles = ET.SubElement(legend, "styles")
     for name, size, bold in (("title", 12, True), ("group", 9, True), ("subgroup", 8, False), ("symbol", 7.5, False),
                              ("symbolLabel", 7.5, False)):

@@ -25,7 +25,7 @@ from typing import Any
 from geofire.export.styles import QGIS_VERSION, Style
 from geofire.grid import atomic_output
 
-__all__ = ["ProjectLayer", "write_qgis_project", "srs_element"]
+__all__ = ["ProjectLayer", "layer_tree_element", "write_qgis_project", "srs_element"]
 
 log = logging.getLogger(__name__)
 
@@ -110,6 +110,39 @@ def _maplayer(lyr: ProjectLayer) -> ET.Element:
     return m
 
 
+def layer_tree_element(layers: Sequence[ProjectLayer], groups: Sequence[str]) -> ET.Element:
+    """The ``<layer-tree-group>`` of ``layers``: one group per name in ``groups`` that has
+    layers (top first), each layer in its ``group`` in the order given.
+
+    Parameters
+    ----------
+    layers : sequence of ProjectLayer
+        The layers.
+    groups : sequence of str
+        Group names, top first.
+
+    Returns
+    -------
+    xml.etree.ElementTree.Element
+        The tree: the project's layer tree, or a print layout legend's own.
+    """
+    tree = ET.Element("layer-tree-group")
+    ET.SubElement(tree, "customproperties")
+    for g in groups:
+        members = [lyr for lyr in layers if lyr.group == g]
+        if not members:
+            continue
+        ge = ET.SubElement(tree, "layer-tree-group", {"name": g, "checked": "Qt::Checked", "expanded": "1"})
+        ET.SubElement(ge, "customproperties")
+        for lyr in members:
+            le = ET.SubElement(ge, "layer-tree-layer", {
+                "id": lyr.layer_id, "name": lyr.title or lyr.name, "source": lyr.source, "providerKey": lyr.provider,
+                "checked": "Qt::Checked" if lyr.visible else "Qt::Unchecked", "expanded": "0",
+                "legend_exp": "", "patch_size": "-1,-1", "legend_split_behavior": "0"})
+            ET.SubElement(le, "customproperties")
+    return tree
+
+
 def write_qgis_project(path: str | Path, layers: Sequence[ProjectLayer], *, title: str, crs: Any,
                        extent: Sequence[float], groups: Sequence[str],
                        time_range: tuple[datetime, datetime] | None = None,
@@ -130,20 +163,8 @@ def write_qgis_project(path: str | Path, layers: Sequence[ProjectLayer], *, titl
     ET.SubElement(root, "transaction", {"mode": "Disabled"})
     ET.SubElement(root, "projectFlags", {"set": ""})
     ET.SubElement(root, "projectCrs").append(srs_element(crs))
-    tree = ET.SubElement(root, "layer-tree-group")
-    ET.SubElement(tree, "customproperties")
-    for g in groups:
-        members = [lyr for lyr in layers if lyr.group == g]
-        if not members:
-            continue
-        ge = ET.SubElement(tree, "layer-tree-group", {"name": g, "checked": "Qt::Checked", "expanded": "1"})
-        ET.SubElement(ge, "customproperties")
-        for lyr in members:
-            le = ET.SubElement(ge, "layer-tree-layer", {
-                "id": lyr.layer_id, "name": lyr.title or lyr.name, "source": lyr.source, "providerKey": lyr.provider,
-                "checked": "Qt::Checked" if lyr.visible else "Qt::Unchecked", "expanded": "0",
-                "legend_exp": "", "patch_size": "-1,-1", "legend_split_behavior": "0"})
-            ET.SubElement(le, "customproperties")
+    tree = layer_tree_element(layers, groups)
+    root.append(tree)
     ET.SubElement(tree, "custom-order", {"enabled": "0"})
     ET.SubElement(root, "relations")
     canvas = ET.SubElement(root, "mapcanvas", {"name": "theMapCanvas", "annotationsVisible": "1"})

@@ -28,7 +28,7 @@ __all__ = ["ExportOptions", "export_run", "find_rasters"]
 log = logging.getLogger(__name__)
 
 FIRE_GEOJSON_LAYERS = ("active_fire", "burned_area", "smoke", "fire_source", "plume", L.FIRE_ISOCHRONES)
-GROUPS = {"Escape routes": (L.SHELTERS, L.EVACUEES, L.TRIGGER_POINTS, L.ROUTES),
+GROUPS = {"Evacuation": (L.SHELTERS, L.EVACUEES, L.TRIGGER_POINTS, L.ROUTES),
           "Fire": ("fire_source", "plume", "active_fire", "burned_area", "smoke"),
           "Roads": (L.ROAD_NODES, L.ROAD_EDGES),
           "Fire spread": (L.FIRE_ISOCHRONES,)}
@@ -358,13 +358,13 @@ def _export_project(ex: _Export, layers: Mapping[str, Any], styles: Mapping[str,
                 plist.append(ProjectLayer(n, "vector", f"./{ex.name}.gpkg|layername={n}", "ogr", styles[n], g.crs,
                                           _bounds4(g.total_bounds) if len(g) else extent, group, TITLES.get(n, n),
                                           geom, wkb))
+    titles = _raster_titles({p.stem: st.description for p, st in raster_styles.items()})
     for p, st in raster_styles.items():
         rel = p.resolve().relative_to(ex.run.resolve()).as_posix()
         # isochrones (vector, time-aware) show the forecast; the arrival raster only without them
         vis = p.stem == "s2_stack" or (p.stem == "fire_arrival" and L.FIRE_ISOCHRONES not in layers)
-        title = st.description if p.stem != "s2_stack" else "Sentinel-2 true colour"
         plist.append(ProjectLayer(p.stem, "raster", f"./{rel}", "gdal", st, infos[p].crs_wkt,
-                                  infos[p].bounds, "Rasters", title, visible=vis))
+                                  infos[p].bounds, "Rasters", titles[p.stem], visible=vis))
     title = f"geofire: {ex.name}" + (" (synthetic inputs)" if ex.synthetic else "")
     time_range = _time_range(ex.reference_time, layers, observed_at)
     ex.out["qgis_project"] = write_qgis_project(ex.run / f"{ex.name}.qgz", plist, title=title, crs=crs, extent=extent,
@@ -381,7 +381,7 @@ def _layouts(ex: _Export, crs: Any, extent: tuple[float, float, float, float], l
 
     import geofire
     from geofire.export.qgis_layout import MapSheet, default_credits, layout_element
-    from geofire.export.qgis_project import srs_element
+    from geofire.export.qgis_project import layer_tree_element, srs_element
 
     valid_to = ex.reference_time + timedelta(hours=3)
     if L.FIRE_ISOCHRONES in layers and "valid_at" in layers[L.FIRE_ISOCHRONES] and len(layers[L.FIRE_ISOCHRONES]):
@@ -399,7 +399,10 @@ def _layouts(ex: _Export, crs: Any, extent: tuple[float, float, float, float], l
                      credits=default_credits(crs_authid=f"{auth[0]}:{auth[1]}" if auth else c.name,
                                              synthetic=ex.synthetic, sources=sources))
     inset = [lyr.layer_id for lyr in plist if lyr.name in (L.FIRE_ISOCHRONES, L.ROAD_EDGES, "s2_stack")]
+    # the legend lists what the map draws (the backdrop's bands are no legend)
+    shown = [lyr for lyr in plist if lyr.visible and lyr.name != "s2_stack"]
     return layout_element(sheet, extent=extent, crs=srs_element(crs), inset_crs=srs_element(crs), inset_layers=inset,
+                          legend_tree=layer_tree_element(shown, [*GROUPS, "Rasters"]),
                           version=getattr(geofire, "__version__", ""))
 
 
@@ -414,6 +417,31 @@ def _print_map(ex: _Export) -> None:
     for key, f in (("map_pdf", "map.pdf"), ("map_png", "map.png")):
         if rep.get("written") and (ex.run / f).exists():
             ex.out[key] = ex.run / f
+
+
+_QUANTILES = {"p10": "10th percentile (early)", "p50": "median", "p90": "90th percentile (late)"}
+
+
+def _raster_titles(descriptions: Mapping[str, str]) -> dict[str, str]:
+    """One distinct layer title per raster stem: the style's description, told apart by what
+    differs (ensemble quantile, probability horizon), else by the file stem."""
+    import re
+
+    out: dict[str, str] = {}
+    for stem, desc in descriptions.items():
+        if stem == "s2_stack":
+            title = "Sentinel-2 true colour"
+        elif m := re.fullmatch(r"fire_arrival_(p\d+)", stem):
+            title = f"Fire arrival, ensemble {_QUANTILES.get(m[1], m[1])} (minutes since reference time)"
+        elif m := re.fullmatch(r"burn_probability_(\d+(?:\.\d+)?)h", stem):
+            title = f"Burn probability within {m[1]} h"
+        else:
+            title = desc or stem
+        out[stem] = title
+    counts: dict[str, int] = {}
+    for t in out.values():
+        counts[t] = counts.get(t, 0) + 1
+    return {stem: f"{t} ({stem})" if counts[t] > 1 else t for stem, t in out.items()}
 
 
 def _time_range(reference_time: datetime, layers: Mapping[str, Any],

@@ -49,8 +49,8 @@ PALETTE: dict[str, tuple[int, int, int, int]] = {
     "fire_outline": (140, 0, 0, 255),
     "burned": (90, 30, 20, 150),
     "smoke": (150, 150, 160, 110),
-    "route": (220, 0, 0, 255),            # red line: the route
-    "route_static": (255, 120, 120, 255), # the route planned without fire (dashed)
+    "route": (0, 60, 220, 255),           # blue line: the route (apart from the fire's reds and yellows)
+    "route_static": (110, 160, 255, 255), # the route planned without fire (dashed)
     "start": (20, 90, 255, 255),          # blue circle: start
     "shelter": (255, 215, 0, 255),        # yellow circle: destination / shelter
     "trigger": (255, 140, 0, 255),
@@ -770,10 +770,10 @@ def _routes_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
         renderer = categorized("rank", cats, best)
     else:
         renderer = single_symbol(best)
-    look = _LayerLook(renderer, "Escape routes (red, start in blue, labelled with ETA)")
-    if ETA_LABEL_FIELD in cols:
-        look.labeling = simple_labeling(ETA_LABEL_FIELD, placement=2, color=(150, 0, 0, 255), size=9, bold=True,
-                                        show_all=True, priority=9)
+    look = _LayerLook(renderer, "Escape routes (blue, labelled with ETA)")
+    if ETA_LABEL_FIELD in cols:  # labels that collide are left out, not drawn over each other
+        look.labeling = simple_labeling(ETA_LABEL_FIELD, placement=2, color=(0, 40, 140, 255), size=9, bold=True,
+                                        priority=9)
         look.label_field = ETA_LABEL_FIELD
     return look
 
@@ -783,8 +783,7 @@ def _shelters_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
                                                   outline_width=0.5)), "Shelters (yellow)")
     name_col = next((c for c in ("name", "shelter_name", "shelter_id") if c in cols), None)
     if name_col:
-        look.labeling = simple_labeling(name_col, placement=0, color=(60, 50, 0, 255), size=8, show_all=True,
-                                        priority=8)
+        look.labeling = simple_labeling(name_col, placement=0, color=(60, 50, 0, 255), size=8, priority=8)
         look.label_field = name_col
     return look
 
