@@ -76,13 +76,14 @@ EXPORT_VALIDATION: Final = "export_validation"
 #: The export step's maps (``quicklook_overview``, ``quicklook_routes``, ...).
 MAP_QUICKLOOK: Final = "quicklook_*"
 MAP_ANIMATION: Final = "animation_*"
+MAP_PDF: Final = "map_pdf"  # map.pdf: the QGIS project's A3 map sheet, printed by QGIS
+MAP_PNG: Final = "map_png"  # map.png: the same sheet as a picture
+WEB_MAP: Final = "web_map"  # map.html (+ web/): the offline web map
 
 
 def burn_probability(hours: float) -> str:
     """The product name of the ensemble burn probability ``hours`` after the reference time.
 
-MAP_PDF: Final = "map_pdf"  # map.pdf: the QGIS project's A3 map sheet, printed by QGIS
-MAP_PNG: Final = "map_png"  # map.png: the same sheet as a picture
     Parameters
     ----------
     hours

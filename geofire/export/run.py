@@ -73,6 +73,8 @@ class ExportOptions:
     print_map : bool
         Print the project's map sheet to ``map.pdf`` and ``map.png`` with QGIS, where PyQGIS
         is installed (the layout is in the project either way).
+    web_map : bool
+        The offline web map ``map.html`` (+ ``web/``).
     """
 
     gpkg: bool = True
@@ -89,6 +91,7 @@ class ExportOptions:
     geojson_precision: int = 7
     place: str = ""
     print_map: bool = False  # the workflow's outputs section turns it on
+    web_map: bool = True
 
 
 def find_rasters(run_dir: Path, inputs: Mapping[str, Path] | None = None) -> list[Path]:
@@ -262,6 +265,12 @@ def export_run(run_dir: str | Path, name: str, *, reference_time: datetime, synt
         _export_project(ex, layers, styles, raster_styles, infos, crs, extent, observed_at)
     if ex.opts.quicklooks:
         _export_quicklooks(ex, layers, rasters, s2, observed_at)
+    if ex.opts.web_map and layers:
+        from geofire.export.webmap import write_web_map
+
+        ex.say("writing map.html")
+        ex.out.update(write_web_map(ex.run, layers, title=ex.opts.place or ex.name, synthetic=ex.synthetic,
+                                    reference_time=ex.reference_time, s2_stack=s2))
     problems = _write_validation(ex)
     if ex.opts.stac:
         _export_stac(ex, aoi_lonlat, crs, extent, observed_at)

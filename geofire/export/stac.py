@@ -310,7 +310,8 @@ def run_folder_assets(run_dir: str | Path, name: str,
     run = Path(run_dir)
     found: dict[str, Path] = {}
     fixed = {f"{name}.gpkg": "gpkg", "fire.geojson": "fire_geojson", "routes.geojson": "routes_geojson",
-             f"{name}.qgz": "qgis_project", "manifest.json": "manifest", "validation.json": "export_validation"}
+             f"{name}.qgz": "qgis_project", "manifest.json": "manifest", "validation.json": "export_validation",
+             "map.pdf": "map_pdf", "map.png": "map_png", "map.html": "web_map"}
     for fname, key in fixed.items():
         if (run / fname).exists():
             found[key] = run / fname

@@ -829,7 +829,10 @@ def _evacuees_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
                                                   outline_width=0.5)), "People to evacuate (start points, blue)")
     name_col = next((c for c in ("name", "start_id") if c in cols), None)
     if name_col:
-        expr = f'"{name_col}"' + (" || ' (' || \"status\" || ')'" if "status" in cols else "")
+        # the status in words, never the raw code (ok, no_safe_route)
+        expr = f'"{name_col}"' + (" || CASE WHEN \"status\" = 'ok' THEN '' WHEN \"status\" = 'no_safe_route' "
+                                  "THEN ': NO SAFE ROUTE' ELSE ': ' || replace(\"status\", '_', ' ') END"
+                                  if "status" in cols else "")
         look.labeling = simple_labeling(expr, is_expression=True, placement=0, color=(10, 50, 160, 255), size=8)
         look.label_field = name_col
     return look

@@ -4,7 +4,8 @@ The step runs last. It gathers whatever the earlier steps wrote (``work/fire.gpk
 ``work/road_graph.gpkg``, ``work/fire_spread.gpkg``, ``work/routing.gpkg``, ``rasters/*.tif``,
 ``routes.geojson``; any may be missing) and writes ``NAME.gpkg`` (styled layers),
 ``fire.geojson`` (RFC 7946), ``NAME.qgz`` (QGIS project with an A3 print layout; ``map.pdf`` and
-``map.png`` printed from it where PyQGIS is installed), ``quicklooks/map_*.png`` and
+``map.png`` printed from it where PyQGIS is installed), ``map.html`` (offline web map, assets in
+``web/``), ``quicklooks/map_*.png`` and
 ``quicklooks/map_fire_routes.gif``, ``validation.json`` (GeoJSON and COG checks), and sidecar
 ``rasters/*.qml`` styles. The STAC catalog (``catalog.json`` + ``item.json`` in the run
 folder, ``outputs/NAME/catalog.json`` for the AOI) is written by a success hook once the whole
@@ -56,6 +57,8 @@ class Config(Section):
                        "workflow name)")
     print_map: Bool = Field(True, description="Print the QGIS project's A3 map sheet to map.pdf and map.png with "
                             "QGIS where PyQGIS is installed (the sheet is in NAME.qgz either way)")
+    web_map: Bool = Field(True, description="Write map.html (+ web/): an offline web map (Leaflet, bundled) with "
+                          "the fire isochrones on a time slider, routes, people, shelters and the satellite backdrop")
     fix_cogs: Bool = Field(
         False, description="Rewrite a raster that is not a valid COG as one, in place (changes an earlier step's "
         "output, so that step reruns next time; default: report it in validation.json)")
@@ -82,7 +85,8 @@ STAGE = Stage("outputs", Config, (
         sections=("outputs", "name", "synthetic"),
         optional=_READS,
         produces=(P.EXPORT_VALIDATION,),
-        may_produce=(P.GPKG, P.FIRE_GEOJSON, P.QGIS_PROJECT, P.MAP_QUICKLOOK, P.MAP_ANIMATION, P.MAP_PDF, P.MAP_PNG),
+        may_produce=(P.GPKG, P.FIRE_GEOJSON, P.QGIS_PROJECT, P.MAP_QUICKLOOK, P.MAP_ANIMATION, P.MAP_PDF, P.MAP_PNG,
+                     P.WEB_MAP),
         description="styled GeoPackage, RFC 7946 GeoJSON, COG checks, QGIS project, quicklooks",
     ),
 ), on_success=(_write_stac,))
