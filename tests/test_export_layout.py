@@ -98,3 +98,18 @@ def test_export_layout_without_qgis_says_why(tmp_path, monkeypatch):
     finally:
         qgis_render.qgis_python.cache_clear()
     assert rep == {"written": False, "reason": f"{tmp_path / 'missing'} not found"}
+
+
+def test_trigger_labels_only_on_large_scale_maps():
+    import geopandas as gpd
+    from shapely.geometry import Point
+
+    from geofire.export.styles import TRIGGER_LABEL_SCALE, simple_labeling, vector_style
+
+    r = simple_labeling("x").find("settings/rendering")
+    assert r.get("scaleVisibility") == "0" and r.get("displayAll") == "0"
+    tp = gpd.GeoDataFrame({"status": ["leave before"], "latest_departure": ["2022-08-24T06:00:00Z"]},
+                          geometry=[Point(634000, 3302000)], crs="EPSG:32648")
+    r = ET.fromstring(vector_style("trigger_points", tp).qml).find(".//labeling/settings/rendering")
+    # QGIS 2 names: scaleMax is the most zoomed-out scale (denominator) that still has labels
+    assert (r.get("scaleVisibility"), r.get("scaleMin"), r.get("scaleMax")) == ("1", "0", f"{TRIGGER_LABEL_SCALE:g}")

@@ -38,6 +38,9 @@ __all__ = [
 
 QGIS_VERSION = "3.22.16-Białowieża"
 ETA_LABEL_FIELD = "eta_label"
+#: Trigger points are labelled only on maps of 1:50 000 or larger: on an overview, hundreds of
+#: "leave by" times hide the map (the points and their popups / attributes stay).
+TRIGGER_LABEL_SCALE = 50_000.0
 
 #: Colours (R, G, B, A) after the paper's figures.
 PALETTE: dict[str, tuple[int, int, int, int]] = {
@@ -414,7 +417,8 @@ def graduated(attr: str, ranges: Sequence[tuple[float, float, str, Symbol]], sou
 
 def simple_labeling(field_or_expr: str, *, is_expression: bool = False, placement: int = 0,
                     color: Sequence[int] = (0, 0, 0, 255), size: float = 9.0, bold: bool = False,
-                    dist_mm: float = 1.5, show_all: bool = False, priority: int = 5) -> ET.Element:
+                    dist_mm: float = 1.5, show_all: bool = False, priority: int = 5,
+                    hide_beyond: float = 0.0) -> ET.Element:
     """Simple labelling (``QgsPalLayerSettings``) as XML: DejaVu Sans with a white buffer.
 
     Parameters
@@ -437,6 +441,9 @@ def simple_labeling(field_or_expr: str, *, is_expression: bool = False, placemen
         Draw even labels that collide (else QGIS drops colliding ones).
     priority : int, optional
         Label priority, 0 (low) to 10 (high).
+    hide_beyond : float, optional
+        Scale denominator: no labels on maps smaller in scale than 1:``hide_beyond`` (0:
+        labels at every scale).
 
     Returns
     -------
@@ -453,8 +460,10 @@ def simple_labeling(field_or_expr: str, *, is_expression: bool = False, placemen
                                       "rightDirectionSymbol": ">"})
     st.append(_label_placement(placement, dist_mm, priority))
     ET.SubElement(st, "rendering", {
-        "drawLabels": "1", "obstacle": "1", "obstacleFactor": "1", "obstacleType": "1", "scaleVisibility": "0",
-        "scaleMin": "0", "scaleMax": "0", "fontLimitPixelSize": "0", "fontMinPixelSize": "3",
+        "drawLabels": "1", "obstacle": "1", "obstacleFactor": "1", "obstacleType": "1",
+        # the names are QGIS 2's (scaleMax = the most zoomed-out scale denominator with labels)
+        "scaleVisibility": "1" if hide_beyond > 0 else "0", "scaleMin": "0", "scaleMax": f"{hide_beyond:g}",
+        "fontLimitPixelSize": "0", "fontMinPixelSize": "3",
         "fontMaxPixelSize": "10000",
         "upsidedownLabels": "0", "limitNumLabels": "0", "maxNumLabels": "2000", "mergeLines": "0",
         "minFeatureSize": "0", "displayAll": "1" if show_all else "0", "labelPerPart": "0", "zIndex": "0",
@@ -816,10 +825,12 @@ def _trigger_points_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
         look.labeling = simple_labeling(
             f"CASE WHEN \"status\" = 'leave before' THEN 'leave by ' || format_date(\"{tcol}\", 'dd MMM HH:mm') "
             "|| ' UTC' END",
-            is_expression=True, placement=0, color=(120, 60, 0, 255), size=7, priority=2)
+            is_expression=True, placement=0, color=(120, 60, 0, 255), size=7, priority=2,
+            hide_beyond=TRIGGER_LABEL_SCALE)
     elif tcol:
         look.labeling = simple_labeling(f"'leave by ' || format_date(\"{tcol}\", 'dd MMM HH:mm') || ' UTC'",
-                                        is_expression=True, placement=0, color=(120, 60, 0, 255), size=8)
+                                        is_expression=True, placement=0, color=(120, 60, 0, 255), size=8,
+                                        hide_beyond=TRIGGER_LABEL_SCALE)
     look.label_field = tcol
     return look
 
