@@ -139,7 +139,8 @@ def code_fingerprint() -> str:
     installs; a release install hashes the same every time)."""
     pkg = Path(__file__).resolve().parents[1]
     h = hashlib.sha256()
-    for f in sorted(p for p in pkg.rglob("*") if p.is_file() and p.suffix in (".py", ".pt", ".json", ".qml")):
+    bundled = (".py", ".pt", ".json", ".qml", ".js", ".css", ".html")  # code, weights, styles, the web map's page
+    for f in sorted(p for p in pkg.rglob("*") if p.is_file() and p.suffix in bundled):
         if "__pycache__" in f.parts:
             continue
         h.update(f.relative_to(pkg).as_posix().encode())
