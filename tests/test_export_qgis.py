@@ -184,7 +184,7 @@ def test_map_sheet_layout_and_print(fixture_check):
     assert items["inset"]["overviews"] == ["main map"] and items["inset"]["scale"] > items["main map"]["scale"]
     assert "Fire isochrones" in items["inset"]["keep_layers"]
     rep = json.loads((fx.run_dir / "validation.json").read_text())["map_sheet"]
-    assert rep["written"] and rep["pdf"] == 0 and rep["png"] == 0
+    assert rep["written"] and rep["pdf"] == 0 and rep["png"] == 0 and rep["qgis_version"].startswith("3.")
     assert rep["png_ink"] > 0.2  # a map, not a white page
     pdf = fx.run_dir / "map.pdf"
     assert pdf.read_bytes()[:5] == b"%PDF-" and pdf.stat().st_size > 50_000

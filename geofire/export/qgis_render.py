@@ -27,12 +27,12 @@ log = logging.getLogger(__name__)
 
 _SCRIPT = r"""
 import json, sys
-from qgis.core import QgsApplication, QgsLayoutExporter, QgsProject
+from qgis.core import Qgis, QgsApplication, QgsLayoutExporter, QgsProject
 project, layout_name, pdf, png, dpi = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4], float(sys.argv[5])
 app = QgsApplication([], False)
 app.initQgis()
 prj = QgsProject.instance()
-out = {"qgis_version": app.version() if hasattr(app, "version") else "", "read": bool(prj.read(project))}
+out = {"qgis_version": Qgis.QGIS_VERSION, "read": bool(prj.read(project))}
 lay = prj.layoutManager().layoutByName(layout_name)
 out["layout"] = lay is not None
 if lay is not None:
