@@ -31,6 +31,7 @@ __all__ = [
     "GeoGrid",
     "atomic_output",
     "cog_copy",
+    "read_strided",
     "read_to_grid",
     "reading_pixels",
     "reproject_array",
@@ -276,6 +277,44 @@ class GeoGrid:
 
 
 # ---- file helpers ---------------------------------------------------------------------------
+
+
+def read_strided(ds: Any, step: int, indexes: Sequence[int] | None = None, *, rows_per_read: int = 512) -> np.ndarray:
+    """Every ``step``-th pixel of every ``step``-th row of an open raster, read in full-width
+    row bands with all bands at once.
+
+    GDAL's own decimated read (``out_shape``) of a pixel-interleaved file without overviews
+    decompresses each tile again for every output line and every band: 30 s for one band of a
+    2000 x 1800 stack, where this takes a fraction of a second.
+
+    Parameters
+    ----------
+    ds
+        An open rasterio dataset.
+    step
+        Keep rows and columns 0, step, 2 step, ... (1: the whole raster).
+    indexes
+        1-based bands to read (default: all).
+    rows_per_read
+        Rows per read (rounded to a multiple of ``step``); bounds the memory to
+        ``rows_per_read x width x bands`` values.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(bands, ceil(height / step), ceil(width / step))`` in the file's data type.
+    """
+    from rasterio.windows import Window
+
+    idx = list(indexes) if indexes is not None else list(range(1, ds.count + 1))
+    step = max(1, int(step))
+    chunk = max(step, (rows_per_read // step) * step)
+    out = np.empty((len(idx), -(-ds.height // step), -(-ds.width // step)), dtype=ds.dtypes[idx[0] - 1])
+    for r0 in range(0, ds.height, chunk):
+        n = min(chunk, ds.height - r0)
+        a = ds.read(idx, window=Window(0, r0, ds.width, n))
+        out[:, r0 // step: r0 // step + -(-n // step)] = a[:, ::step, ::step]
+    return out
 
 
 def open_raster(path: str | os.PathLike[str], **kwargs: Any) -> Any:

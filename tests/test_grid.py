@@ -117,3 +117,22 @@ def test_window_for_bounds_outside_raises():
         g.window_for_bounds((100, 100, 200, 200))
     w = g.window_for_bounds((2.2, 2.2, 4.8, 4.8), margin=1)
     assert (w.col_off, w.row_off, w.width, w.height) == (1, 4, 5, 5)
+
+
+def test_read_strided_equals_slicing_the_whole_raster(tmp_path):
+    import rasterio
+
+    from geofire.grid import read_strided
+
+    rng = np.random.default_rng(0)
+    a = rng.random((3, 203, 157)).astype("float32")
+    p = tmp_path / "s.tif"
+    with rasterio.open(p, "w", driver="GTiff", width=157, height=203, count=3, dtype="float32", tiled=True,
+                       blockxsize=64, blockysize=64, compress="deflate") as ds:
+        ds.write(a)
+    with rasterio.open(p) as ds:
+        for step in (1, 2, 3, 7):
+            for rows in (5, 64, 1000):
+                got = read_strided(ds, step, rows_per_read=rows)
+                assert np.array_equal(got, a[:, ::step, ::step]), (step, rows)
+        assert np.array_equal(read_strided(ds, 4, [2]), a[1:2, ::4, ::4])

@@ -25,7 +25,7 @@ from geofire.errors import ConfigError, MissingBandsError
 from geofire.fire import active, burned, indices, smoke, views
 from geofire.fire.clusters import FireCluster, fire_clusters
 from geofire.fire.polygons import iso_utc, mask_to_polygons
-from geofire.grid import GeoGrid, atomic_output, open_raster
+from geofire.grid import GeoGrid, atomic_output, open_raster, read_strided
 from geofire.jsonio import write_json
 from geofire.sentinel2.bands import canonical_band
 from geofire.sentinel2.ingest import BlockWriter
@@ -142,7 +142,18 @@ def _band_indices(ds: Any) -> dict[str, int]:
 
 
 def _read_window(ds: Any, window: Window) -> dict[str, np.ndarray]:
-    return {name: ds.read(i, window=window).astype("float32", copy=False) for name, i in _band_indices(ds).items()}
+    # all bands in one read: the stack is pixel-interleaved, so one read decompresses each tile once
+    names = _band_indices(ds)
+    arr = ds.read(list(names.values()), window=window)
+    return {name: arr[k].astype("float32", copy=False) for k, name in enumerate(names)}
+
+
+def _read_decimated(path: Path, step: int) -> dict[str, np.ndarray]:
+    """Every ``step``-th pixel of each band of a stack, by name."""
+    with open_raster(path) as ds:
+        names = _band_indices(ds)
+        arr = read_strided(ds, step, list(names.values()))
+    return {name: arr[k].astype("float32", copy=False) for k, name in enumerate(names)}
 
 
 def _crop(a: np.ndarray, core: Window, padded: Window) -> np.ndarray:
@@ -551,20 +562,15 @@ def _fit_burned(stack_path: Path, masks_path: Path | None, plan: _Plan,
     single-image rule for the pixels no pre-fire pass saw."""
     assert plan.method is not None
     step = max(1, int(math.ceil(math.sqrt(plan.grid.width * plan.grid.height / 4e6))))
-    h, w = math.ceil(plan.grid.height / step), math.ceil(plan.grid.width / step)
-
-    def read(path: Path) -> dict[str, np.ndarray]:
-        with open_raster(path) as ds:
-            return {n: ds.read(i, out_shape=(h, w)).astype("float32") for n, i in _band_indices(ds).items()}
-
-    bands = read(stack_path)
-    pre = read(Path(plan.pre_ds.name)) if plan.pre_ds is not None and plan.method in burned.CHANGE_METHODS else None
-    unobs = np.zeros((h, w), dtype=bool)
+    bands = _read_decimated(stack_path, step)
+    pre = (_read_decimated(Path(plan.pre_ds.name), step)
+           if plan.pre_ds is not None and plan.method in burned.CHANGE_METHODS else None)
+    unobs = np.zeros(next(iter(bands.values())).shape, dtype=bool)
     for v in bands.values():
         unobs |= ~np.isfinite(v)
     if masks_path is not None and Path(masks_path).exists():
         with open_raster(masks_path) as mds:
-            unobs |= np.isin(mds.read(1, out_shape=(h, w)), (MASK_CLOUD, MASK_SHADOW, MASK_NODATA))
+            unobs |= np.isin(read_strided(mds, step, [1])[0], (MASK_CLOUD, MASK_SHADOW, MASK_NODATA))
     if plan.smoke_ok:
         unobs |= smoke.smoke_mask(bands)
     sample = burned.sample_for_fit(bands, pre=pre, unobserved=unobs, method=plan.method, max_pixels=200_000,
@@ -894,8 +900,7 @@ def _quicklooks(stack_path: Path, qdir: Path, grid: GeoGrid, fire_path: Path | N
 
     step = max(1, int(math.ceil(max(grid.shape) / 1200)))
     h, w = math.ceil(grid.height / step), math.ceil(grid.width / step)
-    with open_raster(stack_path) as ds:
-        bands = {n: ds.read(i, out_shape=(h, w)).astype("float32") for n, i in _band_indices(ds).items()}
+    bands = _read_decimated(stack_path, step)  # nearest (every step-th pixel), as the fire mask below
     if fire_path is None:
         fire = np.zeros(grid.shape, dtype=bool)
     else:
