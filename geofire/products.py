@@ -68,6 +68,11 @@ ROUTING_VECTORS: Final = "routing_vectors"
 ROUTING_SUMMARY: Final = "routing_summary"
 ROUTING_QUICKLOOK: Final = "routing_quicklook"
 
+# ---- evacuation step
+EVACUATION_SUMMARY: Final = "evacuation_summary"
+EVACUATION_VECTORS: Final = "evacuation_vectors"
+EVACUATION_QUICKLOOK: Final = "evacuation_quicklook"
+
 # ---- export step
 GPKG: Final = "gpkg"
 FIRE_GEOJSON: Final = "fire_geojson"

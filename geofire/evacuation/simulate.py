@@ -13,7 +13,8 @@ with ``libsumo``:
   closed road when no way round exists);
 * a vehicle still **on** a road when the fire reaches it, or still waiting at home / at the
   entry of its first road when the fire reaches that road, is counted **caught** and taken out
-  of the simulation;
+  of the simulation; so is a vehicle whose own road has closed before it leaves (it departs
+  inside the safety margin of the fire);
 * a shelter with a capacity closes its entry once that many vehicles have arrived.
 
 Every vehicle ends ``safe`` (entered a shelter), ``caught`` or ``travelling`` (still on the road
@@ -487,11 +488,32 @@ def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], 
         d.mkdir(parents=True, exist_ok=True)
         _write_plain(d, net, sinks)
         _netconvert(d)
-        _write_demand(d, trips, params)
-        res = _run(d, net, trips, sinks, params, progress)
+        close = {ln.id: ln.close_s for ln in net.links}
+        late = [t for t in trips if close[t.origin] <= t.depart_s]
+        # vehicles leaving after the window stay "travelling" (not yet out)
+        _write_demand(d, [t for t in trips if close[t.origin] > t.depart_s and t.depart_s < params.end_s], params)
+        res = _run_isolated(d, net, trips, sinks, params)
+        for t in late:  # their own road is closed by the fire before they leave
+            res.status[t.id] = "caught"
+            res.caught[t.id] = (t.depart_s, t.origin)
         res.road_load = _read_edgedata(d / "edgedata.xml", ids)
     res.wall_s = time.perf_counter() - t0
     return res
+
+
+def _run_child(args: tuple[Any, ...]) -> SimResult:
+    d, net, trips, sinks, p = args
+    return _run(d, net, trips, sinks, p, None)
+
+
+def _run_isolated(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec],
+                  p: TrafficParams) -> SimResult:
+    """:func:`_run` in a fresh process: libsumo keeps one simulation per process, and a second
+    start in the same process is not reliable."""
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(1) as pool:
+        return pool.apply(_run_child, ((d, net, list(trips), list(sinks), p),))
 
 
 def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], p: TrafficParams,

@@ -13,6 +13,7 @@ from pydantic import AwareDatetime, Field, field_validator
 from geofire.config import Bool, Float, InputPath, Section
 from geofire.scenes.config import WatchConfig
 from geofire.stages import STAGES
+from geofire.stages import evacuation as evacuation_stage
 from geofire.stages import fire_spread as spread_stage
 from geofire.stages import outputs as export_stage
 from geofire.stages import roads as roads_stage
@@ -48,6 +49,8 @@ class Workflow(Section):
         None, description="Fire arrival-time forecast from the detected fire (step fire_spread)")
     routing: routing_stage.Config | None = Field(
         None, description="Escape routes ahead of the forecast fire (step routing)")
+    evacuation: evacuation_stage.Config | None = Field(
+        None, description="A whole community leaving with traffic against the fire (step evacuation)")
     outputs: export_stage.Config = Field(default_factory=export_stage.Config,
                                          description="GIS outputs of the run (step export)")
     watch: WatchConfig | None = Field(
