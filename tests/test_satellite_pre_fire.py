@@ -201,3 +201,23 @@ def test_a_pre_fire_scene_in_another_crs_is_read_onto_the_grid_and_lines_up(tmp_
     assert summary["burned_area"]["method"] == "dnbr"
     with rasterio.open(out / "latest/rasters/burned_area.tif") as ds:
         assert (ds.read(1) == 1).sum() == 0
+
+
+def test_bundled_slovenia_pre_post_workflow_finds_no_burn(tmp_path):
+    """The bundled real negative control: undated real passes as the pre-fire view."""
+    from geofire.aoi import load_aoi
+    from geofire.stages.satellite_steps import run_fire_products, run_satellite
+    from geofire.workflow.loader import load_workflow
+    from geofire.workflow.runner import make_context
+
+    wf = load_workflow(Path(__file__).resolve().parents[1] / "workflows" / "slovenia-prepost-no-fire.yaml")
+    ctx = make_context(wf, "satellite", run_dir=tmp_path, aoi=load_aoi(wf.aoi, crs=wf.crs), inputs={})
+    ctx.inputs.update(run_satellite(ctx))
+    out = run_fire_products(ctx)
+    summary = json.loads(out["fire_summary"].read_text())
+    assert summary["burned_area"]["method"] == "dnbr" and summary["burned_area"]["area_ha"] == 0.0
+    assert summary["active_fire"]["n_pixels"] == 0
+    assert [c["date"] for c in summary["pre_fire"]["composite"]] == ["1", "1"]
+    msgs = [n.message for n in ctx.notices]
+    assert not any("offset from the post-fire scene" in m for m in msgs)
+    assert sum("carries no sensing time: nothing checks" in m for m in msgs) == 2

@@ -77,8 +77,13 @@ def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | 
         src = open_source(cand.path, band_names=cfg.band_names, dn_scale=cfg.dn_scale, dn_offset=cfg.dn_offset,
                           item_id=cand.item_id)
         for note in src.notes:
-            if not src.info.time_guessed or note != src.info.time_note:  # a pre-fire date without its hour is enough
-                ctx.warn(f"pre-fire {note}", kind="input")
+            if "sensing time" in note or note == src.info.time_note:
+                continue  # said below in pre-fire terms (a pre-fire date without its hour is enough)
+            ctx.warn(f"pre-fire {note}", kind="input")
+        if src.info.sensing_time is None and cand.sensing_time is None:
+            ctx.warn(f"pre-fire scene {cand.label} carries no sensing time: nothing checks that it is older than "
+                     "the post-fire scene, and its pixels are dated 1 (unknown) in rasters/pre_fire_date.tif",
+                     kind="input")
         ctx.progress(f"reading pre-fire scene {cand.label} ({', '.join(src.band_names)})")
         st, ms = ctx.path(f"work/pre_fire_{k}_stack.tif"), ctx.path(f"work/pre_fire_{k}_masks.tif")
         ingest(src, grid, st, ms, block=cfg.block_size, resampling=cfg.resampling, progress=ctx.progress,
