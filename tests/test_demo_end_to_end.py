@@ -61,6 +61,15 @@ def test_demo_runs_every_stage_then_reuses_then_reruns_downstream(demo_workflow,
     second = run_workflow(demo_workflow, out_root=out)
     assert {r.name: r.status for r in second.steps} == dict.fromkeys(DEMO_STEPS, "skipped")
     assert sum(r.seconds for r in second.steps) < 0.2 * sum(r.seconds for r in first.steps)
+    # a fully cached run folder holds every file of the fresh one (frames, GIFs, .qml sidecars,
+    # map sheet, web map) and the same STAC assets
+    def files(d):
+        return {p.relative_to(d).as_posix() for p in d.rglob("*") if p.is_file()}
+
+    def assets(d):
+        return set(json.loads((d / "item.json").read_text())["assets"])
+
+    assert files(second.run_dir) == files(run) and assets(second.run_dir) == assets(run)
 
     # an edited shelter list reruns routing and export only
     shelters = Path(yaml.safe_load(demo_workflow.read_text())["routing"]["shelters_file"])
