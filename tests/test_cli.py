@@ -3,6 +3,9 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
+
+import pytest
 
 from geofire.cli import main
 
@@ -157,3 +160,41 @@ def test_validate_and_run_refuse_a_grid_too_big_before_anything_is_written(tmp_p
     assert main(["run", str(wf), "--out", str(out)]) == 2
     assert "GEOFIRE_MAX_GRID_PIXELS" in capsys.readouterr().err
     assert not out.exists() or not any(out.rglob("*.tif"))
+
+
+def test_run_json_summary_and_run_log(tmp_path, aoi_file, capsys):
+    """`--json`: one JSON object on stdout a script can act on; the run folder keeps run.log with
+    the run's INFO messages although the terminal showed only warnings."""
+    wf = _routing_only_workflow(tmp_path, aoi_file, roads=[[[119.90, 28.60], [119.96, 28.63]],
+                                                           [[120.04, 28.67], [120.10, 28.70]]],
+                                start="{id: farm, name: Hill farm, lon: 119.93, lat: 28.615}",
+                                shelter="{id: s, lon: 120.07, lat: 28.685}")
+    out = tmp_path / "out"
+    assert main(["run", str(wf), "--out", str(out), "--json", "--fail-on-trapped"]) == 3
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)  # stdout holds the JSON and nothing else
+    assert doc["status"] == "succeeded" and doc["exit_code"] == 3 and doc["groups_without_safe_route"] == 1
+    assert [s["name"] for s in doc["steps"]] == ["routing", "export"]
+    assert any(n["kind"] == "trapped" and "Hill farm" in n["message"] for n in doc["notices"])
+    assert "NO SAFE ROUTE" in captured.err  # still said on the terminal
+    log_text = Path(doc["log"]).read_text()
+    assert Path(doc["log"]).parent == Path(doc["run_dir"])
+    assert "INFO" in log_text and "run succeeded" in log_text
+    assert "Hill farm" in log_text  # the notice is in the log too
+
+
+def test_piped_output_keeps_long_paths_on_one_line(tmp_path, aoi_file):
+    deep = tmp_path / ("a-rather-long-folder-name-" * 4) / "out"
+    wf = _routing_only_workflow(tmp_path, aoi_file)
+    proc = subprocess.run([sys.executable, "-m", "geofire", "run", str(wf), "--out", str(deep)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert any(line.startswith(f"outputs: {deep}/") for line in proc.stdout.splitlines()), proc.stdout
+
+
+def test_help_has_examples_and_lists_the_steps(capsys):
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    out = capsys.readouterr().out
+    assert "examples:" in out and "geofire run workflows/demo.yaml --from fire_spread" in out
+    assert "satellite, fire_products, roads, road_graph, fire_spread, routing" in " ".join(out.split())

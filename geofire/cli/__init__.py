@@ -1,3 +1,4 @@
+# PYTHON_ARGCOMPLETE_OK  (shell completion: eval "$(register-python-argcomplete geofire)")
 """The ``geofire`` command line: thin commands over the library.
 
 ``geofire`` (the installed script) and ``python -m geofire`` run the same :func:`main` over

@@ -30,15 +30,20 @@ log = logging.getLogger("geofire")
 def _console(stderr: bool = False) -> Any:
     from rich.console import Console
 
-    return Console(stderr=stderr, highlight=False)
+    # piped or redirected: whole lines (a path is never split), so the output can be grepped
+    tty = (sys.stderr if stderr else sys.stdout).isatty()
+    return Console(stderr=stderr, highlight=False, soft_wrap=not tty, width=None if tty else 10_000)
 
 
 def _setup_logging(verbosity: int) -> None:
     level = {-1: logging.ERROR, 0: logging.WARNING, 1: logging.INFO}.get(verbosity, logging.DEBUG)
     from rich.logging import RichHandler
 
-    logging.basicConfig(level=level, format="%(name)s: %(message)s", datefmt="[%X]",
-                        handlers=[RichHandler(console=_console(stderr=True), show_path=False)])
+    terminal = RichHandler(console=_console(stderr=True), show_path=False)
+    terminal.setLevel(level)
+    logging.basicConfig(level=level, format="%(name)s: %(message)s", datefmt="[%X]", handlers=[terminal])
+    # geofire's own messages reach the run folder's run.log from INFO up, whatever the terminal shows
+    logging.getLogger("geofire").setLevel(min(level, logging.INFO))
 
 
 # ---- run ---------------------------------------------------------------------------------------
@@ -107,16 +112,29 @@ def cmd_run(args: argparse.Namespace) -> int:
             con.print(str(summary))
         kinds = {s.error_kind for s in summaries if not s.ok}
         return 0 if not kinds else (2 if kinds <= {"input", "environment"} else 1)  # as for a single run
-    with _StepDisplay(args.quiet) as display:
+    with _StepDisplay(args.quiet or args.json) as display:
         result = run_workflow(args.workflows[0], out_root=args.out, force=args.force,
                               from_step=args.from_step, progress=display)
-    if not args.quiet:
+    if not (args.quiet or args.json):
         con.print(_summary_table(result))
-    con.print(f"outputs: {result.run_dir}")
+    if not args.json:
+        con.print(f"outputs: {result.run_dir}")
     trapped = _say_notices(result.notices)
-    if trapped and args.fail_on_trapped:
-        return EXIT_TRAPPED
-    return 0
+    code = EXIT_TRAPPED if trapped and args.fail_on_trapped else 0
+    if args.json:
+        print(json.dumps(_run_summary(result, trapped, code), indent=2))
+    return code
+
+
+def _run_summary(result: Any, trapped: int, code: int) -> dict[str, Any]:
+    """``geofire run --json``: what a script needs to act on a run, in one object on stdout."""
+    return {"name": result.name, "run_id": result.run_id, "run_dir": str(result.run_dir),
+            "status": result.status, "exit_code": code, "manifest": str(result.manifest_path),
+            "log": str(result.run_dir / "run.log"),
+            "steps": [{"name": r.name, "status": r.status, "seconds": r.seconds, "outputs": r.outputs}
+                      for r in result.steps],
+            "notices": [{"step": s, "kind": k, "message": m} for s, k, m in result.notices],
+            "groups_without_safe_route": trapped}
 
 
 #: Exit code of ``geofire run --fail-on-trapped`` when a group has no safe route.
@@ -220,10 +238,16 @@ def cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _add_run_args(p: argparse.ArgumentParser) -> None:
+    from geofire.stages import ALL_STEPS
+
     p.add_argument("workflows", nargs="+", metavar="WORKFLOW.yaml")
     p.add_argument("--out", type=Path, default=None, help="output folder (replaces outputs/NAME)")
     p.add_argument("--force", action="store_true", help="rerun every step, ignoring the cache")
-    p.add_argument("--from", dest="from_step", metavar="STEP", help="rerun this step and every later one")
+    p.add_argument("--from", dest="from_step", metavar="STEP",
+                   help="rerun this step and every later one; the steps, in order: "
+                        + ", ".join(s.name for s in ALL_STEPS))
+    p.add_argument("--json", action="store_true",
+                   help="print a summary of the run as JSON on stdout (run folder, steps, notices, exit code)")
     p.add_argument("--executor", choices=["serial", "dask"], default="serial",
                    help="serial (default) or dask: one task per AOI")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
@@ -253,12 +277,19 @@ def _add_synth_args(p: argparse.ArgumentParser) -> None:
 
 #: Every subcommand, in the order ``geofire --help`` lists them.
 COMMANDS: tuple[Command, ...] = (
-    Command("run", "run workflow(s): outputs/NAME/<run id>/", _add_run_args, cmd_run),
+    Command("run", "run workflow(s): outputs/NAME/<run id>/", _add_run_args, cmd_run, (
+        "geofire run workflows/demo.yaml                      # -> outputs/demo/<run id>/, outputs/demo/latest",
+        "geofire run workflows/demo.yaml --from fire_spread   # rerun this step and all later ones",
+        "geofire run workflows/demo.yaml --json -q > run.json # the run's summary for a script",
+        "geofire run workflows/demo.yaml --fail-on-trapped    # exit 3 when a group has no safe route",
+        "geofire run workflows/*.yaml --executor dask         # many AOIs, one Dask task each")),
     Command("validate", "check workflow file(s) and their wiring; every problem as FILE:LINE: field: message",
-            _add_workflows_arg, cmd_validate),
-    Command("schema", "print the workflow JSON Schema (for editors)", _add_schema_args, cmd_schema),
-    Command("info", "versions of geofire, GDAL, PROJ, torch", _add_info_args, cmd_info),
-    Command("synth", "generate the synthetic demo inputs", _add_synth_args, cmd_synth),
+            _add_workflows_arg, cmd_validate, ("geofire validate workflows/*.yaml",)),
+    Command("schema", "print the workflow JSON Schema (for editors)", _add_schema_args, cmd_schema,
+            ("geofire schema -o workflow.schema.json   # point your editor's YAML support at it",)),
+    Command("info", "versions of geofire, GDAL, PROJ, torch", _add_info_args, cmd_info, ("geofire info --json",)),
+    Command("synth", "generate the synthetic demo inputs", _add_synth_args, cmd_synth,
+            ("geofire synth demo --out data/demo",)),
     *ROADS_COMMANDS,
     *WATCH_COMMANDS,
 )
@@ -280,7 +311,9 @@ def build_parser() -> argparse.ArgumentParser:
     _verbosity_args(parser, top=True)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
-        p = sub.add_parser(command.name, help=command.help, description=command.help)
+        epilog = ("examples:\n" + "\n".join(f"  {e}" for e in command.examples)) if command.examples else None
+        p = sub.add_parser(command.name, help=command.help, description=command.help, epilog=epilog,
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
         _verbosity_args(p, top=False)
         command.add_arguments(p)
         p.set_defaults(func=command.run)
@@ -289,6 +322,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    try:  # shell completion (a no-op unless the shell asks): eval "$(register-python-argcomplete geofire)"
+        import argcomplete
+
+        argcomplete.autocomplete(parser)
+    except ImportError:
+        pass
     args = parser.parse_args(argv)
     _setup_logging(-1 if args.quiet else args.verbose)
     try:

@@ -29,4 +29,5 @@ def _run(args: argparse.Namespace) -> int:
     raise SystemExit(f"unknown roads subcommand {args.roads_command!r}")
 
 
-COMMANDS = (Command("roads", "road tools: `geofire roads train` trains a road segmentation model", _add, _run),)
+COMMANDS = (Command("roads", "road tools: `geofire roads train` trains a road segmentation model", _add, _run,
+                    ("geofire roads train --help   # the training options",)),)

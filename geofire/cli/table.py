@@ -23,9 +23,12 @@ class Command:
         Adds the subcommand's arguments to its parser.
     run
         Runs it; returns the exit code (0 done, 2 the input is wrong, 1 anything else).
+    examples
+        Example command lines with a short comment each, shown by ``geofire NAME --help``.
     """
 
     name: str
     help: str
     add_arguments: Callable[[argparse.ArgumentParser], None]
     run: Callable[[argparse.Namespace], int]
+    examples: tuple[str, ...] = ()

@@ -344,7 +344,11 @@ def cmd_schedule(args: argparse.Namespace) -> int:
 
 
 COMMANDS = (
-    Command("watch", "rerun workflows when new satellite passes arrive (inbox / STAC)", _add_watch_args, cmd_watch),
+    Command("watch", "rerun workflows when new satellite passes arrive (inbox / STAC)", _add_watch_args, cmd_watch,
+            ("geofire watch --once --inbox /data/s2-inbox workflows/demo.yaml   # one round, then exit",
+             "geofire watch --interval 600 workflows/*.yaml                   # every 10 minutes, until stopped")),
     Command("schedule", "print cron and systemd timer units that run `geofire watch --once`",
-            _add_schedule_args, cmd_schedule),
+            _add_schedule_args, cmd_schedule,
+            ("geofire schedule --every 15 --inbox /data/s2-inbox workflows/demo.yaml",
+             "geofire schedule --write ~/.config/systemd/user workflows/demo.yaml")),
 )

@@ -543,6 +543,7 @@ def run_workflow(
         produced: dict[str, Path] = {}
         produced_fps: dict[str, str] = {}  # fingerprints taken when each file was produced
         status = "failed"
+        run_log = _attach_run_log(run_dir / "run.log")
         try:
             for i, step in enumerate(steps):
                 needs = step.needs_for(wf)
@@ -592,6 +593,7 @@ def run_workflow(
             raise
         finally:
             _finish_manifest(manifest_path, manifest, status, fps)
+            _detach_run_log(run_log, status)
         result = RunResult(wf.name, run_id, run_dir, status, records, manifest_path)
         if status == "succeeded":
             _point_latest(root, run_id)
@@ -602,6 +604,25 @@ def run_workflow(
         else:
             _raise_step_error(records, run_dir, prev_dir)
         return result
+
+
+def _attach_run_log(path: Path) -> logging.Handler:
+    """The run's geofire messages into the run folder's ``run.log``: timestamped (UTC), one line
+    each, at the level the ``geofire`` logger lets through (the CLI lets INFO through whatever
+    the terminal shows)."""
+    handler = logging.FileHandler(path, encoding="utf-8")
+    formatter = logging.Formatter("%(asctime)s %(levelname)-7s %(name)s: %(message)s", datefmt="%Y-%m-%dT%H:%M:%SZ")
+    formatter.converter = time.gmtime
+    handler.setFormatter(formatter)
+    logging.getLogger("geofire").addHandler(handler)
+    log.info("run folder %s", path.parent)
+    return handler
+
+
+def _detach_run_log(handler: logging.Handler, status: str) -> None:
+    log.info("run %s", status)
+    logging.getLogger("geofire").removeHandler(handler)
+    handler.close()
 
 
 def _raise_step_error(records: list[StepRecord], run_dir: Path, prev_dir: Path | None) -> None:
