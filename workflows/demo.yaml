@@ -72,6 +72,7 @@ routing:
 
 # 5. GIS outputs (docs/outputs.md): styled GeoPackage, GeoJSON, COGs, quicklooks, STAC, QGIS project
 outputs:
+  place: Jinyun Mountain, Beibei, Chongqing (synthetic)   # the map sheet's title
   gpkg: true
   geojson: true
   qgis_project: true

@@ -65,3 +65,6 @@ routing:
   shelters:
     - {id: nymboida, name: Nymboida (Armidale Road), lon: 152.735, lat: -29.930}
     - {id: coutts-crossing, name: Coutts Crossing, lon: 152.890, lat: -29.830}
+
+outputs:
+  place: Nymboida, New South Wales (EMSR408 AOI05)   # the map sheet's title
