@@ -15,7 +15,13 @@ from geofire.fire import guards, smoke
 from geofire.fire.products import FireParams, compute_fire_products, write_summary, write_vectors
 from geofire.fire.validation import score_against_reference
 from geofire.sentinel2.ingest import ingest
-from geofire.sentinel2.prefire import MAX_SHIFT_PX, composite_pre_fire, find_pre_fire, measure_alignment
+from geofire.sentinel2.prefire import (
+    MAX_SHIFT_PX,
+    PreFireCandidate,
+    composite_pre_fire,
+    find_pre_fire,
+    measure_alignment,
+)
 from geofire.sentinel2.readers import SceneSource, open_source
 from geofire.stages.contract import StepContext
 from geofire.stages.satellite import Config
@@ -73,43 +79,18 @@ def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | 
         cands = cands[:cfg.pre_fire_max_scenes]
     staged: list[tuple[Path, Path, datetime | None]] = []
     labels: list[str] = []
-    for k, cand in enumerate(cands):
-        src = open_source(cand.path, band_names=cfg.band_names, dn_scale=cfg.dn_scale, dn_offset=cfg.dn_offset,
-                          item_id=cand.item_id)
-        for note in src.notes:
-            if "sensing time" in note or note == src.info.time_note:
-                continue  # said below in pre-fire terms (a pre-fire date without its hour is enough)
-            ctx.warn(f"pre-fire {note}", kind="input")
-        if src.info.sensing_time is None and cand.sensing_time is None:
-            ctx.warn(f"pre-fire scene {cand.label} carries no sensing time: nothing checks that it is older than "
-                     "the post-fire scene, and its pixels are dated 1 (unknown) in rasters/pre_fire_date.tif",
-                     kind="input")
-        ctx.progress(f"reading pre-fire scene {cand.label} ({', '.join(src.band_names)})")
-        st, ms = ctx.path(f"work/pre_fire_{k}_stack.tif"), ctx.path(f"work/pre_fire_{k}_masks.tif")
-        ingest(src, grid, st, ms, block=cfg.block_size, resampling=cfg.resampling, progress=ctx.progress,
-               extra_tags=_extra_tags(ctx))
-        dy, dx, match = measure_alignment(st, post_stack)
-        off = math.hypot(dy, dx)
-        log.info("pre-fire %s: offset %.2f, %.2f px (match %.2f)", cand.label, dy, dx, match)
-        if off > MAX_SHIFT_PX and match > 0.2:
-            ctx.warn(f"pre-fire scene {cand.label} is offset from the post-fire scene by {dy:+.1f} rows, {dx:+.1f} "
-                     f"columns ({off * ctx.settings.resolution_m:.0f} m): left out of the change detection, "
-                     "since differencing misaligned scenes maps every edge as change. Check the two scenes' "
-                     "georeferencing (a different processing level or a hand-made export?)", kind="skipped")
-            st.unlink(missing_ok=True)
-            ms.unlink(missing_ok=True)
-            continue
-        staged.append((st, ms, src.info.sensing_time or cand.sensing_time))
-        labels.append(cand.label)
-    if not staged:
-        ctx.warn("no usable pre-fire scene: the burned area uses the single-image method", kind="skipped")
-        return {}
-    out = {P.S2_STACK_PRE: ctx.path("work/s2_stack_pre.tif"), P.S2_MASKS_PRE: ctx.path("work/s2_masks_pre.tif"),
-           P.PRE_FIRE_DATE: ctx.path("rasters/pre_fire_date.tif")}
     try:
+        for k, cand in enumerate(cands):
+            if _stage_pre_fire(ctx, k, cand, post_stack, staged):
+                labels.append(cand.label)
+        if not staged:
+            ctx.warn("no usable pre-fire scene: the burned area uses the single-image method", kind="skipped")
+            return {}
+        out = {P.S2_STACK_PRE: ctx.path("work/s2_stack_pre.tif"), P.S2_MASKS_PRE: ctx.path("work/s2_masks_pre.tif"),
+               P.PRE_FIRE_DATE: ctx.path("rasters/pre_fire_date.tif")}
         comp = composite_pre_fire(staged, grid, out[P.S2_STACK_PRE], out[P.S2_MASKS_PRE], out[P.PRE_FIRE_DATE],
                                   block=cfg.block_size, labels=labels, obscured=_obscured, progress=ctx.progress)
-    finally:
+    finally:  # the staged passes are scratch: gone whether the composite was made or not
         for st, ms, _ in staged:
             st.unlink(missing_ok=True)
             ms.unlink(missing_ok=True)
@@ -120,6 +101,45 @@ def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | 
                  "post-fire scene alone (the single-image rule), without severity classes",
                  kind="partial")
     return out
+
+
+def _stage_pre_fire(ctx: StepContext[Config], k: int, cand: PreFireCandidate, post_stack: Path,
+                    staged: list[tuple[Path, Path, datetime | None]]) -> bool:
+    """One pre-fire candidate onto the grid; appended to ``staged`` unless it is misaligned with
+    the post-fire scene (said). Returns whether it was kept."""
+    cfg = ctx.config
+    src = open_source(cand.path, band_names=cfg.band_names, dn_scale=cfg.dn_scale, dn_offset=cfg.dn_offset,
+                      item_id=cand.item_id)
+    for note in src.notes:
+        if "sensing time" in note or note == src.info.time_note:
+            continue  # said below in pre-fire terms (a pre-fire date without its hour is enough)
+        ctx.warn(f"pre-fire {note}", kind="input")
+    if src.info.sensing_time is None and cand.sensing_time is None:
+        ctx.warn(f"pre-fire scene {cand.label} carries no sensing time: nothing checks that it is older than "
+                 "the post-fire scene, and its pixels are dated 1 (unknown) in rasters/pre_fire_date.tif",
+                 kind="input")
+    ctx.progress(f"reading pre-fire scene {cand.label} ({', '.join(src.band_names)})")
+    st, ms = ctx.path(f"work/pre_fire_{k}_stack.tif"), ctx.path(f"work/pre_fire_{k}_masks.tif")
+    staged.append((st, ms, src.info.sensing_time or cand.sensing_time))  # listed first: cleaned up on any error
+    ingest(src, ctx.grid(), st, ms, block=cfg.block_size, resampling=cfg.resampling, progress=ctx.progress,
+           extra_tags=_extra_tags(ctx))
+    dy, dx, match = measure_alignment(st, post_stack)
+    off = math.hypot(dy, dx)
+    log.info("pre-fire %s: offset %.2f, %.2f px (match %.2f)", cand.label, dy, dx, match)
+    if match <= 0.2:
+        ctx.warn(f"pre-fire scene {cand.label}: its alignment with the post-fire scene could not be checked (the two "
+                 f"share little structure, match {match:.2f}: mostly cloud, or not the same place?); only its clear "
+                 "pixels are used", kind="input")
+    elif off > MAX_SHIFT_PX:
+        ctx.warn(f"pre-fire scene {cand.label} is offset from the post-fire scene by {dy:+.1f} rows, {dx:+.1f} "
+                 f"columns ({off * ctx.settings.resolution_m:.0f} m): left out of the change detection, "
+                 "since differencing misaligned scenes maps every edge as change. Check the two scenes' "
+                 "georeferencing (a different processing level or a hand-made export?)", kind="skipped")
+        staged.pop()
+        st.unlink(missing_ok=True)
+        ms.unlink(missing_ok=True)
+        return False
+    return True
 
 
 def fire_params(cfg: Config, *, synthetic: bool = False) -> FireParams:
