@@ -1,5 +1,7 @@
 """The evacuation step end to end on the real EMSR408 AOI05 road network (Copernicus EMS,
-Nymboida, NSW) with household points along its roads and a circular fire."""
+Nymboida, NSW) with household points along its roads and a circular fire; every plan,
+trigger-based warnings included (zones warned late, when the fire has already closed the way
+out of some homes: SUMO once crashed there)."""
 
 from __future__ import annotations
 
@@ -50,7 +52,7 @@ def _workflow(tmp_path, **section):
         "shelters": [{"id": "nymboida", "name": "Nymboida", "lon": 152.735, "lat": -29.930},
                      {"id": "coutts", "name": "Coutts Crossing", "lon": 152.89, "lat": -29.83}],
         "zone_size_m": 4000,
-        "departure": {"curve": "rayleigh", "mean_delay_min": 20},
+        "departure": {"curve": "rayleigh", "mean_delay_min": 20, "trigger_buffer_m": 3000},
         "traffic": {"horizon_h": 2, "step_s": 1.0},
     }
     sec.update(section)
@@ -90,11 +92,15 @@ def run(tmp_path_factory):
 def test_every_vehicle_is_accounted_for_in_every_plan(run):
     _, _, s = run
     names = [p["name"] for p in s["plans"]]
-    assert names == ["simultaneous", "staged", "free_flow"]
+    assert names == ["simultaneous", "trigger", "staged", "free_flow"]
+    assert s["failed_plans"] == []
     for p in s["plans"]:
         assert p["safe_vehicles"] + p["caught_vehicles"] + p["travelling_vehicles"] == p["vehicles"]
         assert p["vehicles"] == s["totals"]["vehicles"]
-    assert s["recommended_plan"] in names[:2]
+    assert s["recommended_plan"] in names[:3]
+    trigger = next(p for p in s["plans"] if p["name"] == "trigger")
+    assert trigger["held_vehicles"] > 0  # due when every road from home to a shelter had closed
+    assert max(trigger["warning_s"].values()) > min(trigger["warning_s"].values())
     ff = next(p for p in s["plans"] if p["name"] == "free_flow")
     sim = next(p for p in s["plans"] if p["name"] == "simultaneous")
     if sim["clearance_s"] is not None:

@@ -110,3 +110,33 @@ def test_shelter_capacity_sends_the_rest_to_the_other_shelter():
     assert res.counts["safe"] == 60
     assert per["one"] <= 23 and per["two"] >= 37, per
     assert math.isfinite(res.shelter_full_s["one"])
+
+
+def test_a_vehicle_due_when_the_fire_has_closed_every_way_out_is_held_at_home():
+    """The only road out closes at 100 s; a vehicle due at 300 s has no route to any shelter (SUMO
+    crashed inserting it): it stays home, and is caught when its own road burns at 900 s; one
+    due at 0 s gets out."""
+    net = SimNetwork({"o": (0, 0), "a": (1000, 0), "b": (2000, 0), "d": (3000, 0)}, (
+        SimLink("in", "o", "a", 1000, V, 1, close_s=800.0, burn_s=900.0),
+        SimLink("mid", "a", "b", 1000, V, 1, close_s=100.0, burn_s=700.0),
+        SimLink("out", "b", "d", 1000, V, 1)))
+    trips = [Trip("early", "z", "in", 0.0), Trip("late", "z", "in", 300.0)]
+    res = simulate(net, trips, [SinkSpec("S", "d")], TrafficParams(end_s=1200, step_s=1.0))
+    _conserved(res, trips)
+    assert res.status == {"early": "safe", "late": "caught"}
+    assert res.caught["late"] == (900.0, "in")
+    assert res.held == 1
+
+
+def _crash(args) -> None:
+    import os
+    import signal
+
+    os.kill(os.getpid(), signal.SIGSEGV)
+
+
+def test_a_crashing_simulation_is_an_error_not_the_end_of_the_run(tmp_path):
+    from geofire.evacuation import simulate as S
+
+    with pytest.raises(S.SimulationError, match="crashed"):
+        S._run_isolated(tmp_path, _chain(), _trips(3), [SinkSpec("S", "d")], P, target=_crash)

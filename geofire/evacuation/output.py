@@ -144,7 +144,7 @@ def plan_summary(plan: PlanOutcome) -> dict[str, Any]:
     return {"name": plan.name, "vehicles": len(plan.trips), **{f"{k}_vehicles": v for k, v in c.items()},
             **{f"{k}_persons": round(plan.persons(k), 2) for k in ("safe", "caught", "travelling")},
             "clearance_s": _r(plan.clearance_s), "warning_s": {z: _r(t) for z, t in sorted(plan.warn_s.items())},
-            "simulation_wall_s": round(plan.result.wall_s, 2)}
+            "held_vehicles": plan.result.held, "simulation_wall_s": round(plan.result.wall_s, 2)}
 
 
 def evacuation_layers(plan: PlanOutcome, zones: Sequence[Zone], zone_info: Sequence[Mapping[str, Any]],

@@ -15,7 +15,12 @@ with ``libsumo``:
   entry of its first road when the fire reaches that road, is counted **caught** and taken out
   of the simulation; so is a vehicle whose own road has closed before it leaves (it departs
   inside the safety margin of the fire);
-* a shelter with a capacity closes its entry once that many vehicles have arrived.
+* a shelter with a capacity closes its entry once that many vehicles have arrived;
+* a vehicle whose departure comes when no open road leads from its home to any open shelter
+  (the fire has closed every way out) is **held** at home, never handed to SUMO (SUMO 1.28
+  crashes inserting a vehicle bound for its shelter zone when no route exists): it stays
+  ``travelling`` until the fire reaches its road, then it is caught there. The check runs when
+  a vehicle becomes due and again, for those still waiting, after every closure.
 
 Every vehicle ends ``safe`` (entered a shelter), ``caught`` or ``travelling`` (still on the road
 or not yet able to enter it at the end of the simulated window): nothing is lost
@@ -41,10 +46,10 @@ from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
 
-from geofire.errors import InputDataError
+from geofire.errors import GeofireError, InputDataError
 
 __all__ = ["SimLink", "SimNetwork", "Trip", "SinkSpec", "TrafficParams", "SimResult", "LoadRow",
-           "simulate", "lane_capacity_vps", "SINK_PREFIX"]
+           "SimulationError", "simulate", "lane_capacity_vps", "SINK_PREFIX"]
 
 log = logging.getLogger(__name__)
 
@@ -52,6 +57,10 @@ log = logging.getLogger(__name__)
 SINK_PREFIX = "shelter:"
 _VCLASS = "passenger"
 _TAZ = "shelters"
+
+
+class SimulationError(GeofireError, RuntimeError):
+    """The traffic simulator failed (its process ended without a result)."""
 
 
 @dataclass(frozen=True)
@@ -252,6 +261,9 @@ class SimResult:
         Shelter id -> time it filled up (its entry closed).
     closed_links
         Links closed by the fire during the window.
+    held
+        Vehicles held at home because no open road led to any open shelter when they were due
+        to leave (counted ``travelling`` or, once their road burned, ``caught``).
     wall_s
         Wall time of the simulation (network build included), s.
     """
@@ -263,6 +275,7 @@ class SimResult:
     road_load: list[LoadRow] = field(default_factory=list)
     shelter_full_s: dict[str, float] = field(default_factory=dict)
     closed_links: int = 0
+    held: int = 0
     wall_s: float = 0.0
 
     @property
@@ -318,7 +331,33 @@ def _write_plain(d: Path, net: SimNetwork, sinks: Sequence[SinkSpec]) -> None:
         f.write(f"  </taz>\n</additional>\n<!-- {sinks_xml} -->\n")
 
 
+#: Built networks of this process by the digest of their plain XML: the plans of one run share
+#: one road network, built once.
+_BUILT: dict[str, Path] = {}
+
+
 def _netconvert(d: Path) -> None:
+    """``net.net.xml`` from the plain XML in ``d`` (built once per network and process)."""
+    import atexit
+    import hashlib
+    import shutil
+
+    digest = hashlib.sha256()
+    for name in ("net.nod.xml", "net.edg.xml"):
+        digest.update((d / name).read_bytes())
+    key = digest.hexdigest()
+    built = _BUILT.get(key)
+    if built is not None and built.exists():
+        shutil.copyfile(built, d / "net.net.xml")
+        return
+    _build_net(d)
+    keep = Path(tempfile.mkdtemp(prefix="geofire-sumo-net-"))
+    atexit.register(shutil.rmtree, keep, True)
+    _BUILT[key] = keep / "net.net.xml"
+    shutil.copyfile(d / "net.net.xml", _BUILT[key])
+
+
+def _build_net(d: Path) -> None:
     exe = _sumo_home() / "bin" / "netconvert"
     cmd = [str(exe), "--node-files", str(d / "net.nod.xml"), "--edge-files", str(d / "net.edg.xml"),
            "--output-file", str(d / "net.net.xml"), "--no-internal-links", "true", "--no-turnarounds", "false",
@@ -347,8 +386,17 @@ def _write_demand(d: Path, trips: Sequence[Trip], p: TrafficParams) -> None:
 class _Run:
     """The stepping loop: closures, caught vehicles, shelter capacities."""
 
-    def __init__(self, traci: Any, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec]) -> None:
+    def __init__(self, traci: Any, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec],
+                 step_s: float = 1.0) -> None:
         self.t = traci
+        self.step_s = step_s
+        close_of = {ln.id: ln.close_s for ln in net.links}
+        # the vehicles SUMO loads (simulate leaves out those whose road closed before they leave)
+        self.due = sorted((t.depart_s, t.id) for t in trips if close_of[t.origin] > t.depart_s)
+        self.di = 0
+        self.waiting: list[str] = []  # due, not yet on the road, checked for a way out
+        self.held: set[str] = set()
+        self.full: set[str] = set()
         self.res = SimResult()
         self.lanes = {ln.id: max(1, int(ln.lanes)) for ln in net.links}
         self.close = sorted((ln.close_s, ln.id) for ln in net.links if math.isfinite(ln.close_s))
@@ -365,12 +413,67 @@ class _Run:
         for i in range(lanes):
             self.t.lane.setDisallowed(f"{edge}_{i}", [_VCLASS])
 
+    def _way_out(self, edge: str) -> bool:
+        """An open road leads from ``edge`` to an open shelter (SUMO's router, lane permissions)."""
+        for sink in self.sinks:
+            if sink in self.full:
+                continue
+            if self.t.simulation.findRoute(edge, sink, vType="car").edges:
+                return True
+        return False
+
+    def hold_cut_off(self, now: float, closed: bool) -> None:
+        """Take vehicles due before the next step off SUMO's list when no way out is open.
+
+        Parameters
+        ----------
+        now
+            Current simulation time, s.
+        closed
+            Roads or shelters closed since the last call: re-check the vehicles still waiting
+            to enter the network.
+        """
+        new: list[str] = []
+        while self.di < len(self.due) and self.due[self.di][0] <= now + self.step_s:
+            new.append(self.due[self.di][1])
+            self.di += 1
+        if closed and self.waiting:
+            departed = set(self.t.simulation.getDepartedIDList())
+            self.waiting = [v for v in self.waiting if v not in departed and v not in self.held
+                            and self.res.status.get(v) == "travelling" and not self._on_road(v)]
+            check = self.waiting + new
+        else:
+            check = new
+        self.waiting += new
+        ok: dict[str, bool] = {}
+        for v in check:
+            if v in self.held or self.res.status.get(v) != "travelling":
+                continue
+            e = self.origin[v]
+            if e not in ok:
+                ok[e] = self._way_out(e)
+            if not ok[e]:
+                self.held.add(v)
+                self.res.held += 1
+                try:
+                    self.t.vehicle.remove(v)
+                except Exception:  # noqa: BLE001 - not loaded (after the window) or gone
+                    log.debug("vehicle %s not in the simulation", v)
+
+    def _on_road(self, v: str) -> bool:
+        try:
+            return bool(self.t.vehicle.getRoadID(v))
+        except Exception:  # noqa: BLE001 - not inserted yet
+            return False
+
     def step(self, now: float) -> None:
         t = self.t
+        closed = False
         while self.ci < len(self.close) and self.close[self.ci][0] <= now:
             self._close_lanes(self.close[self.ci][1], self.lanes[self.close[self.ci][1]])
             self.res.closed_links += 1
             self.ci += 1
+            closed = True
         newly: list[str] = []
         while self.bi < len(self.burn) and self.burn[self.bi][0] <= now:
             newly.append(self.burn[self.bi][1])
@@ -381,6 +484,7 @@ class _Run:
                 self._catch(v, now, e)
         if newly or self.burned:
             self._catch_waiting(now)
+            self._catch_held(now)
         for v in t.simulation.getArrivedIDList():
             if self.res.status.get(v) == "travelling":  # passed its shelter's entry within one step
                 self.res.status[v] = "safe"
@@ -396,6 +500,9 @@ class _Run:
                             and s.id not in self.res.shelter_full_s:
                         self.res.shelter_full_s[s.id] = now
                         self._close_lanes(sink_edge, 3)
+                        self.full.add(sink_edge)
+                        closed = True
+        self.hold_cut_off(now, closed)
 
     def _catch(self, v: str, now: float, edge: str) -> None:
         if self.res.status.get(v) != "travelling":
@@ -414,6 +521,14 @@ class _Run:
             e = self.origin.get(v)
             if e is not None and self.burn_of.get(e, math.inf) <= now:
                 self._catch(v, now, e)
+
+    def _catch_held(self, now: float) -> None:
+        """Held vehicles whose road burns are caught at home."""
+        for v in [v for v in self.held if self.res.status.get(v) == "travelling"]:
+            e = self.origin[v]
+            if self.burn_of.get(e, math.inf) <= now:
+                self.res.status[v] = "caught"
+                self.res.caught[v] = (now, e)
 
     def finish(self, now: float) -> None:
         """Vehicles whose departure lies after the window's end, but whose home burned in it."""
@@ -475,6 +590,8 @@ def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], 
     ------
     geofire.errors.InputDataError
         No shelter, a trip starting on an unknown link, or SUMO failing to build the network.
+    SimulationError
+        SUMO crashed (the simulation runs in a process of its own: the caller's goes on).
     """
     if not sinks:
         raise InputDataError("evacuation: no shelter to simulate towards")
@@ -507,13 +624,21 @@ def _run_child(args: tuple[Any, ...]) -> SimResult:
 
 
 def _run_isolated(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec],
-                  p: TrafficParams) -> SimResult:
+                  p: TrafficParams, target: Callable[[tuple[Any, ...]], SimResult] = _run_child) -> SimResult:
     """:func:`_run` in a fresh process: libsumo keeps one simulation per process, and a second
-    start in the same process is not reliable."""
+    start in the same process is not reliable; a crash of SUMO ends that process only and is
+    raised here as :class:`SimulationError`."""
     import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
-    with mp.get_context("spawn").Pool(1) as pool:
-        return pool.apply(_run_child, ((d, net, list(trips), list(sinks), p),))
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+        try:
+            return pool.submit(target, (d, net, list(trips), list(sinks), p)).result()
+        except BrokenProcessPool as exc:
+            raise SimulationError(
+                f"evacuation: the SUMO simulation of {len(trips)} vehicles crashed (its process ended "
+                f"without a result: {exc})") from exc
 
 
 def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], p: TrafficParams,
@@ -529,9 +654,10 @@ def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSp
            "--ignore-route-errors", "true", "--collision.action", "none",
            "--weights.random-factor", f"{max(p.route_noise, 1.0):g}"]
     traci.start(cmd)
-    run = _Run(traci, net, trips, sinks)
+    run = _Run(traci, net, trips, sinks, p.step_s)
     try:
         now = traci.simulation.getTime()
+        run.hold_cut_off(now, False)
         last_report = now
         while now < p.end_s:
             traci.simulation.step()

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from geofire.evacuation.departure import Curve, departure_delays
-from geofire.evacuation.simulate import SimNetwork, SimResult, SinkSpec, Trip
+from geofire.evacuation.simulate import SimNetwork, SimResult, SimulationError, SinkSpec, Trip
 
 __all__ = ["Vehicle", "PlanOutcome", "trips_for", "free_flow", "free_flow_times", "throughput_vps",
            "staged_warnings", "zone_deadlines", "better", "run_plans"]
@@ -290,7 +290,7 @@ def better(a: PlanOutcome, b: PlanOutcome) -> bool:
 def run_plans(vehicles: Sequence[Vehicle], sim: Callable[[list[Trip]], SimResult], *, t0: float, curve: Curve,
               mean_delay_s: float, close_s: Mapping[str, float], to_shelter_s: Mapping[str, float],
               trigger_s: Mapping[str, float] | None = None,
-              progress: Callable[[str], None] | None = None) -> tuple[list[PlanOutcome], str]:
+              progress: Callable[[str], None] | None = None) -> tuple[list[PlanOutcome], str, dict[str, str]]:
     """Simulate the plans and pick the recommended one.
 
     Parameters
@@ -316,6 +316,14 @@ def run_plans(vehicles: Sequence[Vehicle], sim: Callable[[list[Trip]], SimResult
         ``simultaneous``, ``trigger`` (with ``trigger_s``), ``staged``, ``free_flow``.
     recommended : str
         The name of the best simulated plan (:func:`better`).
+    failed : dict
+        Plan name -> why its simulation failed (``trigger`` or ``staged``; those plans are left
+        out of ``plans``).
+
+    Raises
+    ------
+    geofire.evacuation.simulate.SimulationError
+        The simultaneous plan (the reference of the others) could not be simulated.
     """
     say = progress or (lambda _m: None)
     zones = sorted({v.zone for v in vehicles})
@@ -330,17 +338,31 @@ def run_plans(vehicles: Sequence[Vehicle], sim: Callable[[list[Trip]], SimResult
             f"({p.result.wall_s:.1f} s)")
         return p
 
+    failed: dict[str, str] = {}
+
+    def attempt(name: str, warn: dict[str, float]) -> PlanOutcome | None:
+        try:
+            return run(name, warn)
+        except SimulationError as exc:
+            say(f"  {name}: the simulation failed: {exc}")
+            failed[name] = str(exc)
+            return None
+
     simultaneous = run("simultaneous", dict.fromkeys(zones, t0))
     plans.append(simultaneous)
     if trigger_s is not None:
-        plans.append(run("trigger", {z: float(trigger_s[z]) for z in zones}))
+        trig = attempt("trigger", {z: float(trigger_s[z]) for z in zones})
+        if trig is not None:
+            plans.append(trig)
     deadlines = zone_deadlines(vehicles, close_s, to_shelter_s)
     cap = throughput_vps(simultaneous.result)
-    staged = run("staged", staged_warnings(vehicles, deadlines, cap, t0, mean_delay_s))
-    if better(simultaneous, staged):
-        tighter = run("staged", staged_warnings(vehicles, deadlines, cap, t0, mean_delay_s, gap_factor=0.5))
-        staged = tighter if better(tighter, staged) else staged
-    plans.append(staged)
+    staged = attempt("staged", staged_warnings(vehicles, deadlines, cap, t0, mean_delay_s))
+    if staged is not None and better(simultaneous, staged):
+        tighter = attempt("staged", staged_warnings(vehicles, deadlines, cap, t0, mean_delay_s, gap_factor=0.5))
+        failed.pop("staged", None)
+        staged = tighter if tighter is not None and better(tighter, staged) else staged
+    if staged is not None:
+        plans.append(staged)
     simulated = list(plans)
     ff_trips = trips_for(vehicles, dict.fromkeys(zones, t0), curve, mean_delay_s)
     plans.append(PlanOutcome("free_flow", dict.fromkeys(zones, t0), ff_trips, free_flow(ff_trips, to_shelter_s)))
@@ -348,4 +370,4 @@ def run_plans(vehicles: Sequence[Vehicle], sim: Callable[[list[Trip]], SimResult
     for p in simulated[1:]:
         if better(p, best):
             best = p
-    return plans, best.name
+    return plans, best.name, failed

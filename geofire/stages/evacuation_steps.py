@@ -175,6 +175,10 @@ def _warn_outcome(ctx: StepContext[Config], plan: Any, shelters: list[dict[str, 
     if left:
         ctx.warn(f"evacuation ({plan.name} plan): {left} vehicle(s) are still on the road or waiting to leave at "
                  "the end of the simulated window (traffic.horizon_h)", kind="trapped")
+    if plan.result.held:
+        ctx.warn(f"evacuation ({plan.name} plan): {plan.result.held} vehicle(s) were due to leave when the fire had "
+                 "already closed every road from their home to a shelter; they stay there (caught when the fire "
+                 "reaches their road)", kind="trapped")
     for s in shelters:
         if s["over_capacity_persons"] > 0:
             ctx.warn(f"shelter {s['shelter_id']} is over capacity: {s['persons']:.0f} people for "
@@ -213,9 +217,12 @@ def run_evacuation(ctx: StepContext[Config]) -> dict[str, Path]:
     trigger = _trigger(cfg, zones, arrival, grid)
     if trigger is not None:
         trigger = {z: (t0 + params.end_s if not math.isfinite(t) else max(t, t0)) for z, t in trigger.items()}
-    plans, best_name = run_plans(vehicles, sim, t0=t0, curve=cfg.departure.curve,
-                                 mean_delay_s=cfg.departure.mean_delay_min * 60, close_s=close,
-                                 to_shelter_s=to_shelter, trigger_s=trigger, progress=ctx.progress)
+    plans, best_name, failed = run_plans(vehicles, sim, t0=t0, curve=cfg.departure.curve,
+                                         mean_delay_s=cfg.departure.mean_delay_min * 60, close_s=close,
+                                         to_shelter_s=to_shelter, trigger_s=trigger, progress=ctx.progress)
+    for name, why in failed.items():
+        ctx.warn(f"evacuation: the {name} plan could not be simulated and is left out ({why})",
+                 kind="simulation_failed")
     best = next(p for p in plans if p.name == best_name)
     used_zones = [z for z in zones if any(v.zone == z.id for v in vehicles)]
     zinfo = zone_rows(best, used_zones, stranded)
@@ -236,6 +243,7 @@ def run_evacuation(ctx: StepContext[Config]) -> dict[str, Path]:
         "totals": totals,
         "zones": zinfo, "shelters": shelters,
         "plans": [{**plan_summary(p), "arrivals": arrival_curve(p, step, params.end_s, t0)} for p in plans],
+        "failed_plans": [{"name": n, "error": why} for n, why in failed.items()],
     }
     out: dict[str, Path] = {P.EVACUATION_SUMMARY: write_json(ctx.path("evacuation.json"), summary)}
     layers = evacuation_layers(best, used_zones, zinfo, geoms, ref, gcrs)
