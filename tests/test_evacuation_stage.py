@@ -53,7 +53,7 @@ def _workflow(tmp_path, **section):
                      {"id": "coutts", "name": "Coutts Crossing", "lon": 152.89, "lat": -29.83}],
         "zone_size_m": 4000,
         "departure": {"curve": "rayleigh", "mean_delay_min": 20, "trigger_buffer_m": 3000},
-        "traffic": {"horizon_h": 2, "step_s": 1.0},
+        "traffic": {"horizon_h": 1.5, "step_s": 1.0},
     }
     sec.update(section)
     return Workflow.model_validate(
@@ -133,3 +133,20 @@ def test_caught_people_are_said_on_the_terminal(run):
     kinds = {n.kind for n in ctx.notices}
     if best["caught_vehicles"]:
         assert "trapped" in kinds
+
+
+def test_export_collects_and_styles_both_layers(run):
+    """The export step's GeoPackage takes both layers, styled: zones graded by warning order,
+    road load graded by queue and time-enabled from t_start to t_end."""
+    from geofire.export.gpkg import collect_vectors, prepare_layers
+    from geofire.export.styles import vector_style
+
+    _, out, _ = run
+    layers = prepare_layers(collect_vectors(out["evacuation_vectors"].parent.parent), reference_time=REF)
+    assert {"evacuation_zones", "road_load"} <= set(layers)
+    zones, load = vector_style("evacuation_zones", layers["evacuation_zones"]), vector_style("road_load",
+                                                                                              layers["road_load"])
+    assert zones.renderer == load.renderer == "graduatedSymbol" and zones.label_field == "order"
+    assert load.temporal_field == "t_start"
+    assert 'startField="t_start"' in load.qml and 'endField="t_end"' in load.qml and 'mode="2"' in load.qml
+    assert 'accumulate="0"' in load.qml

@@ -48,10 +48,13 @@ LAYER_SOURCES: dict[str, tuple[str, str]] = {
     L.SHELTERS: ("routing_vectors", "work/routing.gpkg"),
     L.TRIGGER_POINTS: ("routing_vectors", "work/routing.gpkg"),
     L.EVACUEES: ("routing_vectors", "work/routing.gpkg"),
+    L.EVACUATION_ZONES: ("evacuation_vectors", "work/evacuation.gpkg"),
+    L.ROAD_LOAD: ("evacuation_vectors", "work/evacuation.gpkg"),
 }
 #: Drawing order in a map, bottom first.
-LAYER_ORDER = [L.SMOKE, L.BURNED_AREA, L.BURN_SEVERITY, L.FIRE_ISOCHRONES, L.ACTIVE_FIRE, L.PLUME, L.ROAD_EDGES,
-               L.ROAD_NODES, L.FIRE_SOURCE, L.ROUTES, L.TRIGGER_POINTS, L.EVACUEES, L.SHELTERS]
+LAYER_ORDER = [L.SMOKE, L.BURNED_AREA, L.BURN_SEVERITY, L.EVACUATION_ZONES, L.FIRE_ISOCHRONES, L.ACTIVE_FIRE, L.PLUME,
+               L.ROAD_EDGES, L.ROAD_LOAD, L.ROAD_NODES, L.FIRE_SOURCE, L.ROUTES, L.TRIGGER_POINTS, L.EVACUEES,
+               L.SHELTERS]
 #: Column names holding times.
 TIME_FIELDS = ("observed_at", "valid_at", "depart_at", "depart", "eta", "arrive_at", "arrival_at", "leave_by",
                "closes_at", "sensing_time", "latest_departure", "latest_safe_departure")

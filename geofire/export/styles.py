@@ -674,6 +674,7 @@ class _LayerLook:
     renderer: ET.Element
     description: str
     temporal_field: str | None = None
+    temporal_end_field: str | None = None  # set: a feature shows from its start to its end time only
     labeling: ET.Element | None = None
     label_field: str | None = None
     extras: dict[str, Any] = field(default_factory=dict)
@@ -849,6 +850,49 @@ def _evacuees_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
     return look
 
 
+#: Warning order of the evacuation zones: the first zones told to leave darkest (YlOrRd).
+_ZONE_ORDER_CLASSES = ((0.5, 1.5, "told to leave 1st"), (1.5, 2.5, "2nd"), (2.5, 4.5, "3rd - 4th"),
+                       (4.5, 8.5, "5th - 8th"), (8.5, 1e9, "later"))
+#: Road load: mean halted vehicles per road and interval (jam = dark red, free = thin green).
+_QUEUE_CLASSES = ((-0.5, 0.5, "free flow (< 0.5 halted)", (26, 150, 65), 0.5),
+                  (0.5, 2.0, "0.5 - 2 vehicles halted", (254, 217, 118), 0.9),
+                  (2.0, 5.0, "2 - 5 halted", (253, 141, 60), 1.3),
+                  (5.0, 20.0, "5 - 20 halted", (227, 26, 28), 1.8),
+                  (20.0, 1e9, "jam: > 20 halted", (128, 0, 38), 2.4))
+
+
+def _evacuation_zones_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    """Zones graded by their warning order in the recommended plan, labelled with the order and
+    the warning time (UTC)."""
+    ranges = [(lo, hi, label, fill_symbol(YLORRD[min(2 * i, len(YLORRD) - 1)] + (90,), (90, 0, 30, 255), 0.5))
+              for i, (lo, hi, label) in enumerate(_ZONE_ORDER_CLASSES)]
+    look = _LayerLook(graduated("order", ranges, ranges[-1][3]) if "order" in cols else
+                      single_symbol(fill_symbol((253, 141, 60, 90), (90, 0, 30, 255), 0.5)),
+                      "Evacuation zones (warning order of the recommended plan)",
+                      temporal_field="warn_at" if "warn_at" in cols else None)
+    if "order" in cols:
+        expr = "'#' || \"order\"" + (" || CASE WHEN \"warn_at\" IS NULL THEN '' ELSE ' leave ' || "
+                                      "format_date(\"warn_at\", 'HH:mm') || ' UTC' END" if "warn_at" in cols else "")
+        look.labeling = simple_labeling(expr, is_expression=True, placement=0, color=(90, 0, 30, 255), size=9,
+                                        bold=True)
+        look.label_field = "order"
+    return look
+
+
+def _road_load_look(gdf: Any, cols: set[str], kind: str) -> _LayerLook:
+    """Roads graded by their queue (mean halted vehicles) per interval; shown from ``t_start``
+    to ``t_end`` on the Temporal Controller."""
+    ranges = [(lo, hi, label, Symbol("line", [simple_line(col + (255,), width)]))
+              for lo, hi, label, col, width in _QUEUE_CLASSES]
+    timed = "t_start" in cols
+    return _LayerLook(graduated("queue", ranges, ranges[0][3]) if "queue" in cols else
+                      single_symbol(Symbol("line", [simple_line((227, 26, 28, 255), 1.0)])),
+                      "Evacuation traffic (queue per road and interval)",
+                      temporal_field="t_start" if timed else None,
+                      temporal_end_field="t_end" if timed and "t_end" in cols else None,
+                      extras={"classes": [(lo, hi) for lo, hi, *_ in _QUEUE_CLASSES]})
+
+
 @dataclass(frozen=True)
 class _LayerSpec:
     """A geofire layer's style: the geometry kind it has when empty, and its builder."""
@@ -871,6 +915,8 @@ _LAYER_STYLES: dict[str, _LayerSpec] = {
     L.SHELTERS: _LayerSpec("marker", _shelters_look),
     L.TRIGGER_POINTS: _LayerSpec("marker", _trigger_points_look),
     L.EVACUEES: _LayerSpec("marker", _evacuees_look),
+    L.EVACUATION_ZONES: _LayerSpec("fill", _evacuation_zones_look),
+    L.ROAD_LOAD: _LayerSpec("line", _road_load_look),
 }
 
 
@@ -901,7 +947,8 @@ def vector_style(layer: str, gdf: Any) -> Style:
         look = spec.build(gdf, set(gdf.columns), kind)
     children: list[ET.Element] = []
     if look.temporal_field is not None:
-        children.append(temporal_element(look.temporal_field, accumulate=True))
+        children.append(temporal_element(look.temporal_field, end_field=look.temporal_end_field,
+                                         accumulate=look.temporal_end_field is None))
     children.append(look.renderer)
     if look.labeling is not None:
         children.append(look.labeling)
