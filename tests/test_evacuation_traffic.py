@@ -140,3 +140,14 @@ def test_a_crashing_simulation_is_an_error_not_the_end_of_the_run(tmp_path):
 
     with pytest.raises(S.SimulationError, match="crashed"):
         S._run_isolated(tmp_path, _chain(), _trips(3), [SinkSpec("S", "d")], P, target=_crash)
+
+
+def test_ids_with_spaces_and_commas_are_kept():
+    """Shelter and vehicle ids are names from the input files ('Village B square'); SUMO takes
+    no spaces there: they run under plain ids and come back under their own."""
+    trips = [Trip(f"house {i}, 'a'#0", "z", "in", 0.0) for i in range(3)]
+    res = simulate(_chain(), trips, [SinkSpec("Village B square", "d", capacity_vehicles=2),
+                                     SinkSpec("far one", "o")], TrafficParams(end_s=600, step_s=1.0))
+    _conserved(res, trips)
+    assert set(res.shelter) == {t.id for t in trips} - {k for k, v in res.status.items() if v != "safe"}
+    assert "Village B square" in set(res.shelter.values()) and "Village B square" in res.shelter_full_s

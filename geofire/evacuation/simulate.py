@@ -41,7 +41,7 @@ import tempfile
 import time
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
@@ -600,6 +600,11 @@ def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], 
     if bad:
         raise InputDataError(f"evacuation: trips start on unknown roads: {', '.join(bad[:5])}")
     t0 = time.perf_counter()
+    # SUMO ids take no spaces, commas, quotes...: vehicles and shelters run under plain ids
+    vid = {f"v{i}": t.id for i, t in enumerate(trips)}
+    sid = {f"s{i}": s.id for i, s in enumerate(sinks)}
+    trips = [replace(t, id=f"v{i}") for i, t in enumerate(trips)]
+    sinks = [replace(s, id=f"s{i}") for i, s in enumerate(sinks)]
     with tempfile.TemporaryDirectory(prefix="geofire-sumo-") as tmp:
         d = Path(workdir) if workdir is not None else Path(tmp)
         d.mkdir(parents=True, exist_ok=True)
@@ -614,6 +619,11 @@ def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], 
             res.status[t.id] = "caught"
             res.caught[t.id] = (t.depart_s, t.origin)
         res.road_load = _read_edgedata(d / "edgedata.xml", ids)
+    res.status = {vid[k]: v for k, v in res.status.items()}
+    res.safe_s = {vid[k]: v for k, v in res.safe_s.items()}
+    res.shelter = {vid[k]: sid[v] for k, v in res.shelter.items()}
+    res.caught = {vid[k]: v for k, v in res.caught.items()}
+    res.shelter_full_s = {sid[k]: v for k, v in res.shelter_full_s.items()}
     res.wall_s = time.perf_counter() - t0
     return res
 
