@@ -19,8 +19,10 @@ with ``libsumo``:
 * a vehicle whose departure comes when no open road leads from its home to any open shelter
   (the fire has closed every way out) is **held** at home, never handed to SUMO (SUMO 1.28
   crashes inserting a vehicle bound for its shelter zone when no route exists): it stays
-  ``travelling`` until the fire reaches its road, then it is caught there. The check runs when
-  a vehicle becomes due and again, for those still waiting, after every closure.
+  ``travelling`` until the fire reaches its road, then it is caught there. The check (a
+  breadth-first search from the open shelters back along the open roads, redone after a
+  closure) runs when a vehicle becomes due and again, for those still waiting, after every
+  closure.
 
 Every vehicle ends ``safe`` (entered a shelter), ``caught`` or ``travelling`` (still on the road
 or not yet able to enter it at the end of the simulated window): nothing is lost
@@ -45,6 +47,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
+
+import numpy as np
 
 from geofire.errors import GeofireError, InputDataError
 
@@ -394,9 +398,17 @@ class _Run:
         # the vehicles SUMO loads (simulate leaves out those whose road closed before they leave)
         self.due = sorted((t.depart_s, t.id) for t in trips if close_of[t.origin] > t.depart_s)
         self.di = 0
-        self.waiting: list[str] = []  # due, not yet on the road, checked for a way out
         self.held: set[str] = set()
         self.full: set[str] = set()
+        # the way out: nodes from which an open road leads to an open shelter, recomputed after a
+        # closure when a vehicle needs it (closures are for good)
+        node = {n: i for i, n in enumerate(net.nodes)}
+        self.link_index = {ln.id: i for i, ln in enumerate(net.links)}
+        self.lu = np.array([node[ln.u] for ln in net.links], dtype=np.int64)
+        self.lv = np.array([node[ln.v] for ln in net.links], dtype=np.int64)
+        self.open = np.ones(len(net.links), dtype=bool)
+        self.sink_node = {SINK_PREFIX + s.id: node[s.node] for s in sinks}
+        self.reach: np.ndarray | None = None
         self.res = SimResult()
         self.lanes = {ln.id: max(1, int(ln.lanes)) for ln in net.links}
         self.close = sorted((ln.close_s, ln.id) for ln in net.links if math.isfinite(ln.close_s))
@@ -414,13 +426,28 @@ class _Run:
             self.t.lane.setDisallowed(f"{edge}_{i}", [_VCLASS])
 
     def _way_out(self, edge: str) -> bool:
-        """An open road leads from ``edge`` to an open shelter (SUMO's router, lane permissions)."""
-        for sink in self.sinks:
-            if sink in self.full:
-                continue
-            if self.t.simulation.findRoute(edge, sink, vType="car").edges:
-                return True
-        return False
+        """``edge`` is open and an open road leads from its end to an open shelter."""
+        if self.reach is None:
+            from scipy.sparse import csr_matrix
+            from scipy.sparse.csgraph import breadth_first_order
+
+            nodes = int(max(self.lu.max(initial=0), self.lv.max(initial=0))) + 2
+            src = [k for e, k in self.sink_node.items() if e not in self.full]
+            # reversed open roads, plus a root joined to every open shelter's node
+            rows = np.concatenate([self.lv[self.open], np.full(len(src), nodes - 1)])
+            cols = np.concatenate([self.lu[self.open], np.array(src, dtype=np.int64)])
+            g = csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(nodes, nodes))
+            self.reach = np.zeros(nodes, dtype=bool)
+            self.reach[breadth_first_order(g, nodes - 1, directed=True, return_predecessors=False)] = True
+        i = self.link_index[edge]
+        return bool(self.open[i] and self.reach[self.lv[i]])
+
+    def _closed(self, edge: str) -> None:
+        """``edge`` (a road or a shelter's entry) has closed: the way out is to be recomputed."""
+        i = self.link_index.get(edge)
+        if i is not None:
+            self.open[i] = False
+        self.reach = None
 
     def hold_cut_off(self, now: float, closed: bool) -> None:
         """Take vehicles due before the next step off SUMO's list when no way out is open.
@@ -433,26 +460,16 @@ class _Run:
             Roads or shelters closed since the last call: re-check the vehicles still waiting
             to enter the network.
         """
-        new: list[str] = []
+        check: list[str] = []
         while self.di < len(self.due) and self.due[self.di][0] <= now + self.step_s:
-            new.append(self.due[self.di][1])
+            check.append(self.due[self.di][1])
             self.di += 1
-        if closed and self.waiting:
-            departed = set(self.t.simulation.getDepartedIDList())
-            self.waiting = [v for v in self.waiting if v not in departed and v not in self.held
-                            and self.res.status.get(v) == "travelling" and not self._on_road(v)]
-            check = self.waiting + new
-        else:
-            check = new
-        self.waiting += new
-        ok: dict[str, bool] = {}
+        if closed:  # due, not yet on the road (the insertion queue)
+            check += self.t.simulation.getPendingVehicles()
         for v in check:
             if v in self.held or self.res.status.get(v) != "travelling":
                 continue
-            e = self.origin[v]
-            if e not in ok:
-                ok[e] = self._way_out(e)
-            if not ok[e]:
+            if not self._way_out(self.origin[v]):
                 self.held.add(v)
                 self.res.held += 1
                 try:
@@ -460,17 +477,12 @@ class _Run:
                 except Exception:  # noqa: BLE001 - not loaded (after the window) or gone
                     log.debug("vehicle %s not in the simulation", v)
 
-    def _on_road(self, v: str) -> bool:
-        try:
-            return bool(self.t.vehicle.getRoadID(v))
-        except Exception:  # noqa: BLE001 - not inserted yet
-            return False
-
     def step(self, now: float) -> None:
         t = self.t
         closed = False
         while self.ci < len(self.close) and self.close[self.ci][0] <= now:
             self._close_lanes(self.close[self.ci][1], self.lanes[self.close[self.ci][1]])
+            self._closed(self.close[self.ci][1])
             self.res.closed_links += 1
             self.ci += 1
             closed = True
@@ -482,7 +494,7 @@ class _Run:
             self.burned.add(e)
             for v in t.edge.getLastStepVehicleIDs(e):
                 self._catch(v, now, e)
-        if newly or self.burned:
+        if newly:  # a vehicle waiting for its first road is caught when that road burns
             self._catch_waiting(now)
             self._catch_held(now)
         for v in t.simulation.getArrivedIDList():
@@ -501,6 +513,7 @@ class _Run:
                         self.res.shelter_full_s[s.id] = now
                         self._close_lanes(sink_edge, 3)
                         self.full.add(sink_edge)
+                        self._closed(sink_edge)
                         closed = True
         self.hold_cut_off(now, closed)
 
