@@ -150,7 +150,7 @@ def _gpkg_digest(path: Path) -> str:
 
 
 #: Run records at the top of a run folder: they name the run id and its write time by design.
-RUN_RECORDS = {"manifest.json", "catalog.json", "item.json"}
+RUN_RECORDS = {"manifest.json", "run.log", "catalog.json", "item.json"}
 
 
 def _output_hashes(run_dir: Path) -> dict[str, str]:
