@@ -36,6 +36,7 @@ capacity this gives is ``1 / (tau + (length + min_gap) / v)`` vehicles per secon
 
 from __future__ import annotations
 
+import os
 import logging
 import math
 import subprocess
@@ -291,11 +292,25 @@ class SimResult:
         return out
 
 
+#: what importing the ``sumo`` package rewrites in the process environment
+_PROJ_VARS = ("PROJ_LIB", "PROJ_DATA")
+
+
 def _sumo_home() -> Path:
+    # importing sumo points PROJ_LIB / PROJ_DATA at SUMO's own proj.db for the whole process;
+    # GDAL, pyproj and the QGIS that prints the map sheet (a child process) would then read a
+    # database of another PROJ version and lose every CRS: put them back
+    saved = {k: os.environ.get(k) for k in _PROJ_VARS}
     try:
         import sumo
     except ImportError as exc:  # pragma: no cover - a broken install
         raise InputDataError("evacuation needs Eclipse SUMO: pip install eclipse-sumo libsumo") from exc
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     return Path(sumo.SUMO_HOME)
 
 
