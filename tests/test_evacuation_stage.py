@@ -150,3 +150,40 @@ def test_export_collects_and_styles_both_layers(run):
     assert load.temporal_field == "t_start"
     assert 'startField="t_start"' in load.qml and 'endField="t_end"' in load.qml and 'mode="2"' in load.qml
     assert 'accumulate="0"' in load.qml
+
+
+def test_qgis_project_lists_both_layers_and_the_traffic_time(run):
+    """The exported QGIS project holds the zones and the road load in its Evacuation group, and
+    its time range reaches the end of the last traffic interval (the Temporal Controller plays
+    the whole evacuation)."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    import pandas as pd
+
+    from geofire.export.run import ExportOptions, export_run
+
+    _, out, _ = run
+    run_dir = out["evacuation_vectors"].parent.parent
+    res = export_run(run_dir, "t", reference_time=REF, synthetic=False,
+                     options=ExportOptions(quicklooks=False, stac=False, geojson=False, print_map=False,
+                                           web_map=False))
+    with zipfile.ZipFile(res["qgis_project"]) as zf:
+        root = ET.fromstring(zf.read("t.qgs").decode().split("\n", 1)[1])
+    group = next(g for g in root.iter("layer-tree-group") if g.get("name") == "Evacuation")
+    names = [e.get("name") for e in group.iter("layer-tree-layer")]
+    assert names[-2:] == ["Traffic (queue per road)", "Evacuation zones (when to leave)"]
+    sources = {m.find("datasource").text for m in root.findall("projectlayers/maplayer")}
+    assert {"./t.gpkg|layername=road_load", "./t.gpkg|layername=evacuation_zones"} <= sources
+    import geopandas as gpd
+
+    last = pd.Timestamp(gpd.read_file(run_dir / "work/evacuation.gpkg", layer="road_load")["t_end"].max())
+    end = pd.Timestamp(root.find("ProjectTimeSettings/TemporalRange/end").text)
+    last = last.tz_localize("UTC") if last.tzinfo is None else last.tz_convert("UTC")
+    assert end == max(pd.Timestamp(REF) + pd.Timedelta(hours=3), last)  # at least 3 h, as without traffic
+    # a traffic layer that outlasts the three hours stretches the range to its last interval
+    from geofire.export.run import _time_range
+
+    late = gpd.GeoDataFrame({"t_end": [pd.Timestamp(REF) + pd.Timedelta(hours=5, minutes=10)]},
+                            geometry=gpd.points_from_xy([0.0], [0.0]))
+    assert _time_range(REF, {"road_load": late}, None)[1] == REF + pd.Timedelta(hours=5, minutes=10)

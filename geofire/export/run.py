@@ -28,14 +28,15 @@ __all__ = ["ExportOptions", "export_run", "find_rasters"]
 log = logging.getLogger(__name__)
 
 FIRE_GEOJSON_LAYERS = ("active_fire", "burned_area", "smoke", "fire_source", "plume", L.FIRE_ISOCHRONES)
-GROUPS = {"Evacuation": (L.SHELTERS, L.EVACUEES, L.TRIGGER_POINTS, L.ROUTES),
-          "Fire": ("fire_source", "plume", "active_fire", "burned_area", "smoke"),
+GROUPS = {"Evacuation": (L.SHELTERS, L.EVACUEES, L.TRIGGER_POINTS, L.ROUTES, L.ROAD_LOAD, L.EVACUATION_ZONES),
+          "Fire": ("fire_source", "plume", "active_fire", "burned_area", L.BURN_SEVERITY, "smoke"),
           "Roads": (L.ROAD_NODES, L.ROAD_EDGES),
           "Fire spread": (L.FIRE_ISOCHRONES,)}
 TITLES = {"active_fire": "Active fire", "burned_area": "Burned area", "smoke": "Smoke", "fire_source": "Fire source",
           "plume": "Smoke plume", L.FIRE_ISOCHRONES: "Fire isochrones", L.ROAD_EDGES: "Roads (condition)",
           L.ROAD_NODES: "Road nodes", L.ROUTES: "Escape routes", L.SHELTERS: "Shelters",
-          L.TRIGGER_POINTS: "Trigger points", L.EVACUEES: "People to evacuate"}
+          L.TRIGGER_POINTS: "Trigger points", L.EVACUEES: "People to evacuate", L.BURN_SEVERITY: "Burn severity",
+          L.ROAD_LOAD: "Traffic (queue per road)", L.EVACUATION_ZONES: "Evacuation zones (when to leave)"}
 
 
 @dataclass(frozen=True)
@@ -453,14 +454,26 @@ def _raster_titles(descriptions: Mapping[str, str]) -> dict[str, str]:
     return {stem: f"{t} ({stem})" if counts[t] > 1 else t for stem, t in out.items()}
 
 
+def _utc(value: Any) -> datetime:
+    """A time as read from a GeoPackage column (pandas Timestamp, datetime or ISO string) as an
+    aware UTC datetime; naive times are UTC (geofire writes UTC)."""
+    import pandas as pd
+
+    t = pd.Timestamp(value)
+    return (t.tz_localize("UTC") if t.tzinfo is None else t.tz_convert("UTC")).to_pydatetime()
+
+
 def _time_range(reference_time: datetime, layers: Mapping[str, Any],
                 observed_at: datetime | None) -> tuple[datetime, datetime]:
     """The Temporal Controller's range: from the observation (or the reference time) to the
-    last isochrone, at least three hours after the reference time."""
+    last isochrone or the end of the last traffic interval, at least three hours after the
+    reference time."""
     t0 = reference_time
     t1 = reference_time + timedelta(hours=3)
-    if L.FIRE_ISOCHRONES in layers and "valid_at" in layers[L.FIRE_ISOCHRONES]:
-        t1 = max(t1, layers[L.FIRE_ISOCHRONES]["valid_at"].max().to_pydatetime())
+    for name, column in ((L.FIRE_ISOCHRONES, "valid_at"), (L.ROAD_LOAD, "t_end")):
+        g = layers.get(name)
+        if g is not None and column in g and len(g):
+            t1 = max(t1, _utc(g[column].max()))
     if observed_at:
         t0 = min(t0, observed_at)
     return t0, t1
