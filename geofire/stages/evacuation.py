@@ -1,12 +1,12 @@
 """Workflow stage 'evacuation': a whole community leaving at once, with traffic, against the fire.
 
 Step ``evacuation`` reads the road graph (``road_graph``, or the section's ``road_vectors``),
-the fire arrival raster and the section's evacuees (points with a head count, or buildings as
-households), zones and shelters; it simulates the plans (simultaneous, trigger, staged,
-free-flow) with Eclipse SUMO and writes ``evacuation.json``, ``work/evacuation.gpkg``
-(layers ``evacuation_zones``, ``road_load``) and ``quicklooks/evacuation.png``. The step
-function is in :mod:`geofire.stages.evacuation_steps`; the work is done by
-:mod:`geofire.evacuation`. The model: ``docs/evacuation.md``.
+the fire arrival raster and the section's evacuees (points with a head count, buildings as
+households, or a population raster of persons per cell), zones and shelters; it simulates the
+plans (simultaneous, trigger, staged, free-flow) with Eclipse SUMO and writes
+``evacuation.json``, ``work/evacuation.gpkg`` (layers ``evacuation_zones``, ``road_load``) and
+``quicklooks/evacuation.png``. The step function is in :mod:`geofire.stages.evacuation_steps`;
+the work is done by :mod:`geofire.evacuation`. The model: ``docs/evacuation.md``.
 """
 
 from __future__ import annotations
@@ -62,9 +62,15 @@ class Config(Section):
     buildings_file: InputPath | None = Field(
         None, description="Building points or footprints: each holds households (households_field, else 1)")
     households_field: str = Field("households", description="Attribute of buildings_file with households per building")
+    population_raster: InputPath | None = Field(
+        None, description="Population raster, persons per cell (WorldPop / GHS-POP style GeoTIFF, any CRS): each "
+        "cell with people whose centre is in the AOI evacuates from its centre, persons / persons_per_vehicle "
+        "vehicles; nodata, NaN and negative cells are skipped")
+    population_band: Int = Field(1, ge=1, description="Band of population_raster with the persons per cell")
     persons_per_household: Float = Field(2.5, gt=0, description="People per household")
     vehicles_per_household: Float = Field(1.0, gt=0, description="Vehicles a household evacuates in")
-    persons_per_vehicle: Float = Field(2.5, gt=0, description="Occupancy of an evacuating vehicle (evacuee points)")
+    persons_per_vehicle: Float = Field(2.5, gt=0, description="Occupancy of an evacuating vehicle (evacuee points and "
+                                       "population_raster)")
     id_field: str = Field("id", description="Attribute with the id in the point, zone and shelter files")
     zones_file: InputPath | None = Field(None, description="Zone polygons (default: square cells of zone_size_m)")
     zone_size_m: Float = Field(2000.0, gt=0, description="Cell size of the derived zones, m")
@@ -89,14 +95,15 @@ class Config(Section):
     def _need_points(self) -> Config:
         if not self.shelters and self.shelters_file is None:
             raise ValueError("evacuation needs shelters: give `shelters` or `shelters_file`")
-        if self.evacuees_file is None and self.buildings_file is None:
-            raise ValueError("evacuation needs evacuees: give `evacuees_file` or `buildings_file`")
+        if self.evacuees_file is None and self.buildings_file is None and self.population_raster is None:
+            raise ValueError("evacuation needs evacuees: give `evacuees_file`, `buildings_file` or "
+                             "`population_raster`")
         return self
 
 
 def _files(cfg: Config) -> list[Path]:
-    return [p for p in (cfg.road_vectors, cfg.evacuees_file, cfg.buildings_file, cfg.zones_file, cfg.shelters_file)
-            if p is not None]
+    return [p for p in (cfg.road_vectors, cfg.evacuees_file, cfg.buildings_file, cfg.population_raster,
+                        cfg.zones_file, cfg.shelters_file) if p is not None]
 
 
 def _needs(cfg: Config) -> tuple[str, ...]:

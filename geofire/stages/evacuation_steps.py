@@ -10,6 +10,7 @@ import numpy as np
 from pyproj import CRS, Transformer
 
 from geofire import products as P
+from geofire.aoi import to_crs
 from geofire.errors import ConfigError, InputDataError
 from geofire.evacuation.demand import (
     Source,
@@ -17,6 +18,8 @@ from geofire.evacuation.demand import (
     assign_zones,
     sources_from_buildings,
     sources_from_points,
+    sources_from_population_raster,
+    vehicle_occupancy,
     whole_vehicles,
 )
 from geofire.evacuation.network import RoadNetwork, build_network, nearest_links
@@ -63,7 +66,8 @@ def _number(v: Any, default: float) -> float:
     return f if math.isfinite(f) and f >= 0 else default
 
 
-def _sources(cfg: Config, crs: Any) -> list[Source]:
+def _sources(ctx: StepContext[Config], crs: Any) -> list[Source]:
+    cfg = ctx.config
     out: list[Source] = []
     for file, what in ((cfg.evacuees_file, "evacuee"), (cfg.buildings_file, "building")):
         if file is None:
@@ -81,6 +85,15 @@ def _sources(cfg: Config, crs: Any) -> list[Source]:
             hh = [_number(row.get(cfg.households_field), 1.0) for _, row in df.iterrows()]
             out += sources_from_buildings(ids, x, y, hh, vehicles_per_household=cfg.vehicles_per_household,
                                           persons_per_household=cfg.persons_per_household)
+    if cfg.population_raster is not None:
+        pop = sources_from_population_raster(cfg.population_raster, crs=crs, band=cfg.population_band,
+                                             aoi_geometry=to_crs(ctx.aoi.geometry, ctx.aoi.crs, crs),
+                                             persons_per_vehicle=cfg.persons_per_vehicle)
+        ctx.progress(f"population raster: {len(pop.sources)} cells with people in the AOI, {pop.persons:.0f} people")
+        if pop.negative_cells:
+            ctx.warn(f"{cfg.population_raster}: {pop.negative_cells} cell(s) of the population raster in the AOI "
+                     "hold a negative count (nodata not declared?); they are left out", kind="input")
+        out += pop.sources
     if not out:
         raise InputDataError("evacuation: the evacuee / building files hold no points")
     return out
@@ -143,20 +156,22 @@ def _vehicles(ctx: StepContext[Config], net: RoadNetwork, sources: list[Source],
     cfg = ctx.config
     slots, dist = nearest_links(net, [s.x for s in sources], [s.y for s in sources])
     n_veh = whole_vehicles(sources)
-    far = [(s, d) for s, d in zip(sources, dist, strict=True) if d > cfg.snap_warning_m]
+    occupancy = vehicle_occupancy(sources, n_veh)
+    far = [(s, d) for s, d, n in zip(sources, dist, n_veh, strict=True) if d > cfg.snap_warning_m and n > 0]
     if far:
         ctx.warn(f"{len(far)} evacuee place(s) are more than {cfg.snap_warning_m:.0f} m from the nearest road "
                  f"(farthest: {far[0][0].id}, {max(d for _, d in far):.0f} m); they are put on that road",
                  kind="snap")
     vehicles: list[Vehicle] = []
     stranded: dict[str, int] = {}
-    for s, slot, n in zip(sources, slots, n_veh, strict=True):
+    for s, slot, n, per in zip(sources, slots, n_veh, occupancy, strict=True):
+        if n == 0:  # no people, or a raster cell whose people ride in its zone's other vehicles
+            continue
         link = net.link_id(int(slot))
         if not math.isfinite(to_shelter.get(link, math.inf)):
             stranded[s.zone] = stranded.get(s.zone, 0) + int(n)
             continue
-        per = s.persons / max(int(n), 1)
-        vehicles += [Vehicle(f"{s.id}#{k}", s.zone, link, per) for k in range(int(n))]
+        vehicles += [Vehicle(f"{s.id}#{k}", s.zone, link, float(per)) for k in range(int(n))]
     for z, n in sorted(stranded.items()):
         ctx.warn(f"zone {z}: {n} vehicle(s) start on roads with no way to any shelter (zone not connected); "
                  "they are left out of the simulation", kind="not_connected")
@@ -200,7 +215,7 @@ def run_evacuation(ctx: StepContext[Config]) -> dict[str, Path]:
     net = build_network(csr, TravelModel.for_mode("drive", cfg.speeds_mps or None), arrival_min=arrival, grid=grid,
                         safety_margin_s=cfg.safety_margin_s)
     ctx.progress(f"simulator network: {len(net.sim.nodes)} nodes, {len(net.sim.links)} directed roads")
-    sources, zones = assign_zones(_sources(cfg, gcrs), _zones(cfg, gcrs), zone_size_m=cfg.zone_size_m)
+    sources, zones = assign_zones(_sources(ctx, gcrs), _zones(cfg, gcrs), zone_size_m=cfg.zone_size_m)
     sinks, caps = _sinks(ctx, net, gcrs)
     to_shelter = free_flow_times(net.sim, sinks)
     vehicles, stranded = _vehicles(ctx, net, sources, to_shelter)
