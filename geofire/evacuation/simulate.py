@@ -36,9 +36,9 @@ capacity this gives is ``1 / (tau + (length + min_gap) / v)`` vehicles per secon
 
 from __future__ import annotations
 
-import os
 import logging
 import math
+import os
 import subprocess
 import tempfile
 import time

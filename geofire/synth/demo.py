@@ -63,8 +63,8 @@ STAMP = "generation.json"
 #: pre-fire passes: (days before the fire pass, cloud offset (u, v) in metres or None for clear)
 PRE_FIRE_PASSES: tuple[tuple[int, tuple[float, float] | None], ...] = ((10, (900.0, -700.0)), (20, None))
 
-_KEYS = ("aoi", "safe", "safe_pre_fire_1", "safe_pre_fire_2", "uav_ortho", "uav_road_mask", "uav_road_lines", "roads", "dem",
-         "shelters", "evacuees", "truth", "truth_landcover", "truth_burned", "truth_active_fire",
+_KEYS = ("aoi", "safe", "safe_pre_fire_1", "safe_pre_fire_2", "uav_ortho", "uav_road_mask", "uav_road_lines", "roads",
+         "dem", "shelters", "evacuees", "truth", "truth_landcover", "truth_burned", "truth_active_fire",
          "truth_smoke")
 
 
