@@ -146,6 +146,16 @@ def test_condition_from_the_satellite_stack(tmp_path):
             assert d["condition"] == "good"
             seen.add("good")
     assert seen == {"good", "poor"}
+    assert not [n for n in ctx.notices if "road condition" in n.message]
+    # a stack that holds no values under the roads (another place, all no-data) is said, not
+    # silently turned into "unknown" roads at full speed
+    blank = write_raster(tmp_path / "s2_blank.tif", np.full((2, *grid.shape), np.nan, np.float32), grid,
+                         descriptions=["B04", "B08"])
+    ctx_blank = make_context(wf, "road_graph", aoi=a, run_dir=tmp_path / "run_blank", inputs={"s2_stack": blank})
+    G = read_graph(run_road_graph(ctx_blank)["road_graph"])
+    assert {d["condition"] for *_, d in G.edges(data=True)} == {"unknown"}
+    said = [n.message for n in ctx_blank.notices if "road condition" in n.message]
+    assert len(said) == 1 and "road edges (100 %) have no valid NDVI" in said[0]
     # without a satellite step, ndvi_source: s2 is a clear error
     from geofire.errors import InputDataError
 

@@ -55,6 +55,22 @@ def _ndvi(ctx: StepContext[Config]) -> tuple[np.ndarray, GeoGrid] | None:
     return ndvi_from_s2_stack(s2, grid), grid
 
 
+#: Share of road edges without NDVI above which the condition rating is said to be mostly missing.
+UNRATED_SHARE_WARN = 0.25
+
+
+def _say_unrated_roads(ctx: StepContext[Config], conditions: dict[str, int]) -> None:
+    # an NDVI raster that misses the roads (another place, all no-data) would otherwise leave
+    # every road "unknown" at full speed without a word
+    total = sum(conditions.values())
+    unknown = conditions.get("unknown", 0)
+    if total and unknown / total > UNRATED_SHARE_WARN:
+        ctx.warn(f"road condition: {unknown} of {total} road edges ({100 * unknown / total:.0f} %) have no valid "
+                 f"NDVI under them (ndvi_source {ctx.config.ndvi_source!r}: the NDVI raster does not cover them or "
+                 f"is no-data there); they are rated 'unknown' and keep their full speed - check that the NDVI "
+                 f"source covers the roads", kind="partial")
+
+
 def condition_params(cfg: Config) -> ConditionParams:
     """The NDVI road-condition parameters of a ``roads`` section.
 
@@ -98,14 +114,17 @@ def run_road_graph(ctx: StepContext[Config]) -> dict[str, Path]:
     """Step ``road_graph``: mask and/or vectors -> rated road graph GeoPackage."""
     cfg = ctx.config
     ctx.progress("building the road graph")
+    ndvi = _ndvi(ctx)
     path, summary = build_road_graph(
         ctx.path("work/road_graph.gpkg"), ctx.aoi.crs, mask_path=ctx.inputs.get(P.ROAD_MASK),
         vectors=vector_options(cfg, ctx.aoi.geometry.buffer(ctx.settings.margin_m)),
-        graph_params=cfg.graph.params(), merge_tolerance_m=cfg.graph.merge_tolerance_m, ndvi=_ndvi(ctx),
+        graph_params=cfg.graph.params(), merge_tolerance_m=cfg.graph.merge_tolerance_m, ndvi=ndvi,
         condition_params=condition_params(cfg),
         quicklook_path=ctx.path("quicklooks/road_graph.png") if cfg.quicklook else None,
         synthetic=ctx.synthetic, title=f"{ctx.name}: road graph by NDVI condition", dem_path=cfg.dem,
     )
+    if ndvi is not None:
+        _say_unrated_roads(ctx, summary.get("conditions", {}))
     out = {P.ROAD_GRAPH: path, P.ROAD_GRAPH_SUMMARY: write_json(ctx.path("work/road_graph_summary.json"), summary)}
     if cfg.quicklook:
         out[P.ROAD_GRAPH_QUICKLOOK] = ctx.run_dir / "quicklooks/road_graph.png"
