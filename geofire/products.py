@@ -84,6 +84,9 @@ MAP_ANIMATION: Final = "animation_*"
 MAP_PDF: Final = "map_pdf"  # map.pdf: the QGIS project's A3 map sheet, printed by QGIS
 MAP_PNG: Final = "map_png"  # map.png: the same sheet as a picture
 WEB_MAP: Final = "web_map"  # map.html (+ web/): the offline web map
+#: SLD styles exported by QGIS: ``sld_<layer>`` (``styles/<layer>.sld``) per vector layer,
+#: ``sld_raster_<name>`` (``rasters/<name>.sld``) per styled raster.
+STYLE_SLD: Final = "sld_*"
 
 
 def burn_probability(hours: float) -> str:

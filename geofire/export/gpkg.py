@@ -11,6 +11,8 @@ Styles go into the ``layer_styles`` table exactly as QGIS itself writes it (OGR 
 provider, ``QgsOgrProviderUtils::saveStyle``): one row per layer with ``f_table_name``,
 ``f_geometry_column``, ``styleQML`` and ``useAsDefault = 1``; the table is registered in
 ``gpkg_contents`` as ``attributes``. QGIS applies such a style when the layer is opened.
+``styleSLD`` is filled afterwards with the SLD that QGIS itself exports from that style
+(:func:`set_layer_sld`, :mod:`geofire.export.qgis_sld`); it stays empty where QGIS is missing.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from geofire.errors import InputDataError
 from geofire.grid import atomic_output
 
 __all__ = ["LAYER_SOURCES", "LAYER_ORDER", "collect_vectors", "prepare_layers", "write_styled_gpkg",
-           "read_layer_styles"]
+           "read_layer_styles", "set_layer_sld"]
 
 log = logging.getLogger(__name__)
 
@@ -297,5 +299,35 @@ def read_layer_styles(path: str | Path) -> dict[str, dict[str, Any]]:
         con.row_factory = sqlite3.Row
         rows = con.execute("SELECT * FROM layer_styles WHERE useAsDefault = 1").fetchall()
         return {r["f_table_name"]: dict(r) for r in rows}
+    finally:
+        con.close()
+
+
+def set_layer_sld(path: str | Path, sld: Mapping[str, str]) -> int:
+    """Fill the ``styleSLD`` column of layers' default styles in a complete GeoPackage.
+
+    One SQLite transaction: every row is updated or none is, and the file stays a valid
+    GeoPackage throughout (nothing else in it changes).
+
+    Parameters
+    ----------
+    path : str or Path
+        A GeoPackage written by :func:`write_styled_gpkg`.
+    sld : mapping of str to str
+        Layer name (``f_table_name``) -> SLD document.
+
+    Returns
+    -------
+    int
+        The number of style rows updated (layers without a default style row are skipped).
+    """
+    con = sqlite3.connect(Path(path))
+    try:
+        with con:  # commits, or rolls back on an error
+            n = 0
+            for layer, text in sld.items():
+                n += con.execute("UPDATE layer_styles SET styleSLD = ? WHERE f_table_name = ? AND useAsDefault = 1",
+                                 (text, layer)).rowcount
+        return n
     finally:
         con.close()

@@ -76,6 +76,10 @@ class ExportOptions:
         is installed (the layout is in the project either way).
     web_map : bool
         The offline web map ``map.html`` (+ ``web/``).
+    sld : bool
+        SLD versions of the styles, exported by QGIS where PyQGIS is installed:
+        ``styles/<layer>.sld`` and the GeoPackage's ``styleSLD`` column for the vector layers,
+        ``rasters/<name>.sld`` beside each raster's ``.qml``.
     """
 
     gpkg: bool = True
@@ -93,6 +97,7 @@ class ExportOptions:
     place: str = ""
     print_map: bool = False  # the workflow's outputs section turns it on
     web_map: bool = True
+    sld: bool = True
 
 
 def find_rasters(run_dir: Path, inputs: Mapping[str, Path] | None = None) -> list[Path]:
@@ -215,8 +220,9 @@ def export_run(run_dir: str | Path, name: str, *, reference_time: datetime, synt
     """Write the GIS outputs of one run folder.
 
     ``NAME.gpkg`` (styled layers), ``fire.geojson``, ``NAME.qgz``, ``.qml`` sidecars of the
-    rasters, quicklooks, the STAC catalog and ``validation.json`` (what was found, written and
-    checked) go into ``run_dir``. Products the run lacks are skipped.
+    rasters, SLD styles written by QGIS where it is installed (``styles/*.sld``,
+    ``rasters/*.sld``), quicklooks, the STAC catalog and ``validation.json`` (what was found,
+    written and checked) go into ``run_dir``. Products the run lacks are skipped.
 
     Parameters
     ----------
@@ -243,7 +249,8 @@ def export_run(run_dir: str | Path, name: str, *, reference_time: datetime, synt
     -------
     dict of str to Path
         Logical name -> path of everything written (``gpkg``, ``fire_geojson``,
-        ``qgis_project``, the quicklooks, ``export_validation``, ``stac_item``, ``stac_catalog``).
+        ``qgis_project``, the quicklooks, ``export_validation``, ``stac_item``, ``stac_catalog``;
+        ``sld_<layer>`` and ``sld_raster_<name>`` for each SLD QGIS wrote).
 
     Raises
     ------
@@ -261,6 +268,8 @@ def export_run(run_dir: str | Path, name: str, *, reference_time: datetime, synt
         crs = next(iter(layers.values())).crs
     _export_geojson(ex, layers)
     rasters, raster_styles, infos, s2 = _export_rasters(ex)
+    if ex.opts.sld:
+        _export_sld(ex, list(layers), rasters)
     extent = _extent(layers, [i.bounds for i in infos.values()])
     if ex.opts.qgis_project and (layers or raster_styles) and crs is not None and extent is not None:
         _export_project(ex, layers, styles, raster_styles, infos, crs, extent, observed_at)
@@ -427,6 +436,39 @@ def _print_map(ex: _Export) -> None:
     for key, f in (("map_pdf", "map.pdf"), ("map_png", "map.png")):
         if rep.get("written") and (ex.run / f).exists():
             ex.out[key] = ex.run / f
+
+
+def _export_sld(ex: _Export, layers: Sequence[str], rasters: Sequence[Path]) -> None:
+    """SLD versions of the layers' styles, exported by QGIS where it is installed: one file per
+    vector layer in ``styles/`` (``sld_<layer>``), also put into the GeoPackage's ``styleSLD``
+    column, and ``rasters/<name>.sld`` beside each ``.qml`` (``sld_raster_<name>``); what
+    happened goes into ``validation.json`` (``sld``)."""
+    from geofire.export import qgis_sld
+    from geofire.export.gpkg import set_layer_sld
+
+    gpkg = ex.out.get("gpkg")
+    names = list(layers) if gpkg is not None else []
+    if not names and not rasters:
+        return
+    ex.say("writing SLD styles with QGIS")
+    rep = qgis_sld.export_sld(gpkg, names, ex.run / "styles", rasters)
+    if gpkg is not None and rep["vectors"]:
+        texts = {n: Path(p).read_text(encoding="utf-8") for n, p in rep["vectors"].items()}
+        rep["gpkg_rows"] = set_layer_sld(gpkg, texts)
+    for n, p in rep["vectors"].items():
+        ex.out[f"sld_{n}"] = Path(p)
+    for n, p in rep["rasters"].items():
+        # an input raster outside the run folder gets its SLD beside it, but that is no output of the run
+        if Path(p).resolve().is_relative_to(ex.run.resolve()):
+            ex.out[f"sld_raster_{n}"] = Path(p)
+    ex.report["sld"] = {**rep, "vectors": {n: _rel(ex.run, p) for n, p in rep["vectors"].items()},
+                        "rasters": {n: _rel(ex.run, p) for n, p in rep["rasters"].items()}}
+
+
+def _rel(run: Path, p: Path) -> str:
+    """``p`` relative to the run folder where it is inside it, else as it is."""
+    rp, rr = Path(p).resolve(), run.resolve()
+    return rp.relative_to(rr).as_posix() if rp.is_relative_to(rr) else str(p)
 
 
 _QUANTILES = {"p10": "10th percentile (early)", "p50": "median", "p90": "90th percentile (late)"}

@@ -50,6 +50,7 @@ MEDIA_TYPES = {
     ".html": "text/html",
     ".qgz": "application/x-qgis-project+zip",
     ".qml": "application/xml",
+    ".sld": "application/vnd.ogc.sld+xml",
 }
 
 #: Rasters with more pixels than this get no ``statistics`` (they would be read whole).

@@ -7,10 +7,12 @@ The step runs last. It gathers whatever the earlier steps wrote (``work/fire.gpk
 ``map.png`` printed from it where PyQGIS is installed), ``map.html`` (offline web map, assets in
 ``web/``), ``quicklooks/map_*.png`` and
 ``quicklooks/map_fire_routes.gif``, ``validation.json`` (GeoJSON and COG checks), and sidecar
-``rasters/*.qml`` styles. The STAC catalog (``catalog.json`` + ``item.json`` in the run
-folder, ``outputs/NAME/catalog.json`` for the AOI) is written by a success hook once the whole
-run has succeeded, so it always names the right run and never a failed one. The step
-functions are in :mod:`geofire.stages.outputs_steps`; the work is done by :mod:`geofire.export`.
+``rasters/*.qml`` styles; where PyQGIS is installed QGIS also exports every style as SLD
+(``styles/<layer>.sld``, ``rasters/<name>.sld``). The STAC catalog (``catalog.json`` +
+``item.json`` in the run folder, ``outputs/NAME/catalog.json`` for the AOI) is written by a
+success hook once the whole run has succeeded, so it always names the right run and never a
+failed one. The step functions are in :mod:`geofire.stages.outputs_steps`; the work is done by
+:mod:`geofire.export`.
 """
 
 from __future__ import annotations
@@ -59,6 +61,9 @@ class Config(Section):
                             "QGIS where PyQGIS is installed (the sheet is in NAME.qgz either way)")
     web_map: Bool = Field(True, description="Write map.html (+ web/): an offline web map (Leaflet, bundled) with "
                           "the fire isochrones on a time slider, routes, people, shelters and the satellite backdrop")
+    sld: Bool = Field(True, description="Export every layer's style as SLD with QGIS where PyQGIS is installed: "
+                      "styles/<layer>.sld and the GeoPackage's styleSLD column, rasters/<name>.sld beside each .qml "
+                      "(for GeoServer, MapServer and other GIS)")
     fix_cogs: Bool = Field(
         False, description="Rewrite a raster that is not a valid COG as one, in place (changes an earlier step's "
         "output, so that step reruns next time; default: report it in validation.json)")
@@ -86,7 +91,7 @@ STAGE = Stage("outputs", Config, (
         optional=_READS,
         produces=(P.EXPORT_VALIDATION,),
         may_produce=(P.GPKG, P.FIRE_GEOJSON, P.QGIS_PROJECT, P.MAP_QUICKLOOK, P.MAP_ANIMATION, P.MAP_PDF, P.MAP_PNG,
-                     P.WEB_MAP),
+                     P.WEB_MAP, P.STYLE_SLD),
         description="styled GeoPackage, RFC 7946 GeoJSON, COG checks, QGIS project, quicklooks",
     ),
 ), on_success=(_write_stac,))
