@@ -180,7 +180,10 @@ def cmd_validate(args: argparse.Namespace) -> int:
             from geofire.workflow.resources import check_resources
             from geofire.workflow.wiring import enabled_steps
 
-            resources = check_resources(wf)  # memory and disk, as `run` checks them before it starts
+            notes: list[str] = []
+            resources = check_resources(wf, notices=notes)  # memory and disk, as `run` checks them
+            for note in notes:  # e.g. the grid clipped to the satellite scene
+                print(f"{path}: note: {note}", file=sys.stderr)
             if resources:
                 bad += 1
                 for message in resources:

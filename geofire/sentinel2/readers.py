@@ -38,7 +38,7 @@ from geofire.sentinel2.metadata import (
     parse_time,
 )
 
-__all__ = ["BandRef", "SceneSource", "open_source"]
+__all__ = ["BandRef", "SceneExtent", "SceneSource", "open_source", "scene_extents"]
 
 log = logging.getLogger(__name__)
 
@@ -167,6 +167,133 @@ def open_source(
     return src
 
 
+@dataclass(frozen=True)
+class SceneExtent:
+    """Where one band file of a scene lies: its outer pixel edges in its own CRS.
+
+    Attributes
+    ----------
+    bounds
+        (minx, miny, maxx, maxy) in ``crs`` units.
+    crs
+        The file's CRS (WKT, or ``EPSG:n`` for a STAC ``proj:code`` or the lon/lat of an item's bbox).
+    source
+        The file (or STAC item) the extent was read from, for messages.
+    """
+
+    bounds: tuple[float, float, float, float]
+    crs: str
+    source: str
+
+
+def scene_extents(path: str | os.PathLike[str], *, item_id: str | None = None) -> list[SceneExtent]:
+    """The extents of a scene's band files, from their headers: no pixel is read.
+
+    The band files are found as :func:`open_source` finds them (a .SAFE folder or .zip, its
+    ``MTD_MSIL*.xml``, a folder of band rasters, a multi-band GeoTIFF/ENVI file). A STAC item's
+    local assets are opened; a remote asset gives the ``proj:bbox`` and ``proj:code`` (or
+    ``proj:epsg``) it declares, and an item without either gives its ``bbox`` (lon/lat).
+
+    Parameters
+    ----------
+    path
+        The scene, as ``satellite.scene`` names it.
+    item_id
+        ID of the STAC item to use from a catalog (default: the latest).
+
+    Returns
+    -------
+    list of SceneExtent
+        One per distinct extent (the bands of one product usually share a single one).
+
+    Raises
+    ------
+    InputDataError
+        If the scene is missing, not a recognised input, a band file is unreadable or has no
+        CRS, or a STAC item says nowhere where it lies.
+    """
+    p = Path(os.fspath(path)).expanduser()
+    if not p.exists():
+        raise InputDataError(f"{p}: Sentinel-2 scene not found")
+    if p.is_dir() and (p.suffix.upper() == ".SAFE" or any(p.glob("MTD_MSIL*.xml"))):
+        files = list(_pick_safe_files(_safe_members(p))[0].values())
+    elif p.is_file() and re.fullmatch(r"MTD_MSIL(1C|2A)\.xml", p.name):
+        files = list(_pick_safe_files(_safe_members(p.parent))[0].values())
+    elif p.is_file() and p.suffix.lower() == ".zip":
+        try:
+            with zipfile.ZipFile(p) as zf:
+                names = zf.namelist()
+        except zipfile.BadZipFile as exc:
+            raise InputDataError(f"{p}: not a valid zip file ({exc})") from exc
+        files = list(_pick_safe_files(_zip_members(p, names))[0].values())
+    elif p.is_file() and p.suffix.lower() == ".json":
+        return _stac_extents(p, item_id)
+    elif p.is_dir():
+        files = [str(f) for f in _folder_files(p)[0].values()]
+    else:
+        files = [str(p)]
+    if not files:
+        raise InputDataError(f"{p}: no Sentinel-2 band file found")
+    return _distinct([_file_extent(f) for f in files])
+
+
+def _distinct(extents: list[SceneExtent]) -> list[SceneExtent]:
+    """``extents`` without repeats of the same bounds in the same CRS (the first file names it)."""
+    seen: dict[tuple[tuple[float, float, float, float], str], SceneExtent] = {}
+    for e in extents:
+        seen.setdefault((e.bounds, e.crs), e)
+    return list(seen.values())
+
+
+def _file_extent(path: str) -> SceneExtent:
+    """The extent of one raster file from its header."""
+    import rasterio
+
+    from geofire.grid import open_raster
+
+    with rasterio.Env(GDAL_PAM_ENABLED="NO"), open_raster(path) as ds:  # no .aux.xml beside the scene
+        if ds.crs is None:
+            raise InputDataError(f"{path}: the band file has no CRS/georeferencing")
+        b = ds.bounds
+        return SceneExtent((float(b.left), float(b.bottom), float(b.right), float(b.top)), ds.crs.to_wkt(), path)
+
+
+def _stac_extents(path: Path, item_id: str | None) -> list[SceneExtent]:
+    """The extents of a STAC item's band assets (see :func:`scene_extents`)."""
+    item = _stac_item(path, item_id)
+    out: list[SceneExtent] = []
+    for key, asset in item.assets.items():
+        href = asset.get_absolute_href() or asset.href
+        if not href.lower().split("?")[0].endswith(_RASTER_EXT) or key.lower() == "scl":
+            continue
+        if _stac_band_name(key, _stac_band_fields(asset)) is None:
+            continue
+        local = href.removeprefix("file://")
+        if "://" not in local and not local.startswith("/vsi") and Path(local).is_file():
+            out.append(_file_extent(local))
+            continue
+        fields = {**item.properties, **asset.extra_fields}  # the asset's own fields win
+        code = fields.get("proj:code") or (f"EPSG:{fields['proj:epsg']}" if fields.get("proj:epsg") else None)
+        bbox = _bbox_2d(fields.get("proj:bbox"))
+        if code and bbox:
+            out.append(SceneExtent(bbox, str(code), f"{path}#{key}"))
+    bbox = _bbox_2d(item.bbox)
+    if not out and bbox:
+        out.append(SceneExtent(bbox, "EPSG:4326", f"{path}#{item.id}"))
+    if not out:
+        raise InputDataError(f"{path}: STAC item {item.id} has no bbox and no band asset that says where it lies")
+    return _distinct(out)
+
+
+def _bbox_2d(bbox: Any) -> tuple[float, float, float, float] | None:
+    """(minx, miny, maxx, maxy) of a STAC bbox (2-D or 3-D), or None when there is none."""
+    if not isinstance(bbox, (list, tuple)) or len(bbox) not in (4, 6):
+        return None
+    b = [float(v) for v in bbox]
+    half = len(b) // 2
+    return (b[0], b[1], b[half], b[half + 1])
+
+
 # ---- .SAFE ----------------------------------------------------------------------------------
 
 _SAFE_BAND_RE = re.compile(r"_(B\d[\dA])(?:_(\d{2})m)?\.jp2$", re.IGNORECASE)
@@ -218,11 +345,16 @@ def _open_safe_dir(root: Path) -> SceneSource:
     info = parse_product_metadata(mtds[0])
     if not info.tile:
         info.tile = _tile_from_granule(root)
+    files, scl = _pick_safe_files(_safe_members(root))
+    return _safe_source(root, "safe", info, files, scl)
+
+
+def _safe_members(root: Path) -> list[str]:
+    """The JPEG 2000 image files of a .SAFE folder."""
     members = [str(p) for p in sorted((root / "GRANULE").glob("*/IMG_DATA/**/*.jp2"))]
     if not members:
         raise InputDataError(f"{root}: no JPEG 2000 band files under GRANULE/*/IMG_DATA")
-    files, scl = _pick_safe_files(members)
-    return _safe_source(root, "safe", info, files, scl)
+    return members
 
 
 def _tile_from_granule(root: Path) -> str:
@@ -247,11 +379,15 @@ def _open_safe_zip(zpath: Path) -> SceneSource:
     if not info.tile:
         m = re.search(r"_(T\d{2}[A-Z]{3})_", " ".join(names))
         info.tile = m.group(1) if m else ""
-    vsi = [f"/vsizip/{zpath.resolve()}/{n}" for n in names if n.lower().endswith(".jp2")]
-    files, scl = _pick_safe_files(vsi)
+    files, scl = _pick_safe_files(_zip_members(zpath, names))
     if not files:
         raise InputDataError(f"{zpath}: no JPEG 2000 band files under GRANULE/*/IMG_DATA in the zip")
     return _safe_source(zpath, "safe-zip", info, files, scl)
+
+
+def _zip_members(zpath: Path, names: list[str]) -> list[str]:
+    """GDAL paths (``/vsizip/``) of the JPEG 2000 files among the members ``names`` of a zip."""
+    return [f"/vsizip/{zpath.resolve()}/{n}" for n in names if n.lower().endswith(".jp2")]
 
 
 # ---- per-band files, multi-band files -------------------------------------------------------
@@ -320,6 +456,21 @@ def _info_from_tags(tags: dict[str, str], name_hint: str) -> ProductInfo:
 
 
 def _open_folder(folder: Path, *, dn_scale: float | None, dn_offset: float | None) -> SceneSource:
+    found, scl = _folder_files(folder)
+    bands: dict[str, BandRef] = {}
+    info: ProductInfo | None = None
+    for name, f in found.items():
+        meta = _raster_meta(str(f))
+        if info is None:
+            info = _info_from_tags(meta["tags"], folder.name)
+        scale, offset, nodata = _conversion(meta, info.baseline, dn_scale, dn_offset)
+        bands[name] = BandRef(str(f), 1, scale, offset, nodata)
+    scl_ref = BandRef(str(scl), 1, 1.0, 0.0, None) if scl else None
+    return SceneSource(folder, "folder", bands, info or ProductInfo(), scl_ref)
+
+
+def _folder_files(folder: Path) -> tuple[dict[str, Path], Path | None]:
+    """The band files of a folder of per-band rasters by band name, and its SCL file."""
     files = sorted(f for f in folder.iterdir() if f.is_file() and f.suffix.lower() in _RASTER_EXT)
     found: dict[str, Path] = {}
     scl: Path | None = None
@@ -343,16 +494,7 @@ def _open_folder(folder: Path, *, dn_scale: float | None, dn_offset: float | Non
     if not found:
         raise InputDataError(f"{folder}: no band files found; name them by band (B02.tif, ..._B12_20m.tif) or by "
                              "STAC asset (blue.tif, swir22.tif)")
-    bands: dict[str, BandRef] = {}
-    info: ProductInfo | None = None
-    for name, f in found.items():
-        meta = _raster_meta(str(f))
-        if info is None:
-            info = _info_from_tags(meta["tags"], folder.name)
-        scale, offset, nodata = _conversion(meta, info.baseline, dn_scale, dn_offset)
-        bands[name] = BandRef(str(f), 1, scale, offset, nodata)
-    scl_ref = BandRef(str(scl), 1, 1.0, 0.0, None) if scl else None
-    return SceneSource(folder, "folder", bands, info or ProductInfo(), scl_ref)
+    return found, scl
 
 
 def _open_multiband(path: Path, *, band_names: list[str | None] | None, dn_scale: float | None,
@@ -437,8 +579,9 @@ def _stac_conversion(fields: dict[str, Any], baseline: str, dn_scale: float | No
     return 10000.0, default_offset(baseline), bool(baseline)
 
 
-def _open_stac(path: Path, *, item_id: str | None, dn_scale: float | None = None,
-               dn_offset: float | None = None) -> SceneSource:
+def _stac_item(path: Path, item_id: str | None) -> Any:
+    """The ``pystac.Item`` a STAC item file or catalog stands for (``item_id``, else the latest),
+    its asset hrefs made absolute."""
     import pystac
 
     try:
@@ -461,6 +604,20 @@ def _open_stac(path: Path, *, item_id: str | None, dn_scale: float | None = None
     except Exception as exc:  # pystac raises many kinds
         raise InputDataError(f"{path}: not a valid STAC item or catalog ({exc})") from exc
     item.make_asset_hrefs_absolute()
+    return item
+
+
+def _stac_band_name(key: str, fields: dict[str, Any]) -> str | None:
+    """The Sentinel-2 band a STAC asset holds: by its key, else by the names its fields give."""
+    name = canonical_band(key)
+    for cand in fields["names"]:
+        name = name or (canonical_band(str(cand)) if cand else None)
+    return name
+
+
+def _open_stac(path: Path, *, item_id: str | None, dn_scale: float | None = None,
+               dn_offset: float | None = None) -> SceneSource:
+    item = _stac_item(path, item_id)
     props = item.properties
     info = ProductInfo(
         product_id=str(props.get("s2:product_uri", item.id)).removesuffix(".SAFE"),
@@ -487,9 +644,7 @@ def _open_stac(path: Path, *, item_id: str | None, dn_scale: float | None = None
             scl = BandRef(href, 1, 1.0, 0.0, None)
             continue
         fields = _stac_band_fields(asset)
-        name = canonical_band(key)
-        for cand in fields["names"]:
-            name = name or (canonical_band(str(cand)) if cand else None)
+        name = _stac_band_name(key, fields)
         if name is None or key.lower().endswith(("-jp2", "_jp2")) and name in bands:
             continue
         scale, offset, known = _stac_conversion(fields, info.baseline, dn_scale, dn_offset)

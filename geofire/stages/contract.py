@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any, Generic, TypeVar
 if TYPE_CHECKING:
     from geofire.aoi import AOI
     from geofire.grid import GeoGrid
+    from geofire.processing_grid import ProcessingGrid
 
 __all__ = ["Notice", "RunSettings", "Stage", "Step", "StepContext", "StepFunction", "matches"]
 
@@ -58,6 +59,11 @@ class RunSettings:
         Extra margin around the AOI bounds, metres.
     synthetic
         The inputs are synthetic: every output says so.
+    grid_window
+        The run's grid as (col_off, row_off, width, height) pixels on the AOI grid (the AOI
+        bounds plus ``margin_m`` at ``resolution_m``) when it is clipped to the satellite scene;
+        None: the whole AOI grid. Decided once per run by
+        :func:`geofire.processing_grid.workflow_grid`.
     """
 
     name: str
@@ -65,14 +71,28 @@ class RunSettings:
     resolution_m: float = 10.0
     margin_m: float = 0.0
     synthetic: bool = False
+    grid_window: tuple[int, int, int, int] | None = None
 
     @classmethod
-    def of(cls, workflow: Any) -> RunSettings:
+    def of(cls, workflow: Any, *, grid_window: tuple[int, int, int, int] | None = None) -> RunSettings:
         """The settings of a :class:`geofire.workflow.schema.Workflow` (or any object with
-        its top-level fields)."""
+        its top-level fields).
+
+        Parameters
+        ----------
+        workflow
+            The workflow.
+        grid_window
+            The window of the run's grid on the AOI grid
+            (:attr:`geofire.processing_grid.ProcessingGrid.window`); None: the AOI grid.
+
+        Returns
+        -------
+        RunSettings
+        """
         return cls(name=workflow.name, reference_time=workflow.reference_time,
                    resolution_m=workflow.resolution_m, margin_m=workflow.margin_m,
-                   synthetic=workflow.synthetic)
+                   synthetic=workflow.synthetic, grid_window=grid_window)
 
 
 @dataclass(frozen=True)
@@ -155,9 +175,24 @@ class StepContext(Generic[C]):
             log.info("%s", message)  # the CLI says every notice once, after the run
             self.notices.append(notice)
 
+    def processing_grid(self) -> ProcessingGrid:
+        """The run's grid and how it relates to the AOI grid (clipped to the satellite scene or not).
+
+        Returns
+        -------
+        geofire.processing_grid.ProcessingGrid
+            Rebuilt from :attr:`RunSettings.grid_window`; reads no file.
+        """
+        from geofire.processing_grid import window_of
+
+        s = self.settings
+        return window_of(self.aoi, s.resolution_m, s.margin_m, s.grid_window)
+
     def grid(self) -> GeoGrid:
-        """The processing grid: the AOI bounds plus ``margin_m`` at ``resolution_m``."""
-        return self.aoi.grid(self.settings.resolution_m, self.settings.margin_m)
+        """The processing grid: the AOI bounds plus ``margin_m`` at ``resolution_m``, clipped to
+        the satellite scene when the workflow reads one that does not cover it all (the same
+        grid in every step of a run; see :mod:`geofire.processing_grid`)."""
+        return self.processing_grid().grid
 
     def path(self, relative: str) -> Path:
         """Absolute path inside the run folder (parents created)."""

@@ -37,9 +37,13 @@ def _open(path: Path, cfg: Config) -> SceneSource:
 
 
 def run_satellite(ctx: StepContext[Config]) -> dict[str, Path]:
-    """Step ``satellite``: the scene (and the pre-fire composite) onto the AOI grid."""
+    """Step ``satellite``: the scene (and the pre-fire composite) onto the run's grid (the AOI
+    grid, clipped to the scene: said as a notice)."""
     cfg = ctx.config
-    grid = ctx.grid()
+    pgrid = ctx.processing_grid()
+    grid = pgrid.grid
+    if pgrid.clipped:  # the AOI reaches beyond the scene: nothing is known out there
+        ctx.warn(str(pgrid.notice(Path(cfg.scene).name)), kind="partial")
     src = _open(cfg.scene, cfg)
     for note in src.notes:
         ctx.warn(note, kind="input")

@@ -1,11 +1,13 @@
 """A resource guard for a workflow, before anything is allocated or written.
 
-:func:`check_resources` estimates, from the AOI bounds alone (no pixel is allocated, no
-scene is opened), what a run would need and lists every estimate that is out of reach:
+:func:`check_resources` estimates, from the AOI bounds and the headers of the input rasters
+(no pixel is allocated or read), what a run would need and lists every estimate that is out of
+reach:
 
-* the processing grid: the AOI bounds plus ``margin_m`` at ``resolution_m`` (the arithmetic
-  of :meth:`geofire.aoi.AOI.grid`), against at most :data:`DEFAULT_MAX_GRID_PIXELS` pixels
-  (environment variable ``GEOFIRE_MAX_GRID_PIXELS`` overrides it);
+* the processing grid: the grid of the run (:func:`geofire.processing_grid.workflow_grid`: the
+  AOI bounds plus ``margin_m`` at ``resolution_m``, clipped to the satellite scene's extent),
+  against at most :data:`DEFAULT_MAX_GRID_PIXELS` pixels (environment variable
+  ``GEOFIRE_MAX_GRID_PIXELS`` overrides it);
 * the roads step's UAV orthomosaic (its header only), against the same pixel limit;
 * the staging files, uncompressed: the satellite stack (pixels x bands x 4 bytes, plus the
   1-byte mask band; twice with a pre-fire scene) and the rasters the roads step writes on the
@@ -124,10 +126,11 @@ def _stack_bands(satellite: Any) -> int:
 
 
 def check_resources(workflow: Any, *, out_root: str | os.PathLike[str] | None = None, aoi: Any = None,
-                    max_pixels: int | None = None) -> list[str]:
+                    max_pixels: int | None = None, grid: Any = None, notices: list[str] | None = None) -> list[str]:
     """Problems a run of ``workflow`` would hit for lack of memory or disk, found before it starts.
 
-    Reads the AOI vector file and the header of the roads ortho, nothing else; allocates no grid.
+    Reads the AOI vector file and the headers of the satellite scene's band files and of the
+    roads ortho, nothing else; allocates no grid.
 
     Parameters
     ----------
@@ -140,6 +143,11 @@ def check_resources(workflow: Any, *, out_root: str | os.PathLike[str] | None = 
         The AOI already loaded (default: load ``workflow.aoi`` in ``workflow.crs``).
     max_pixels
         Pixel limit of one grid (default :func:`max_grid_pixels`).
+    grid : geofire.processing_grid.ProcessingGrid, optional
+        The run's grid already decided (default: :func:`geofire.processing_grid.workflow_grid`).
+    notices
+        When given, what the person running it should know although nothing is wrong is appended
+        to it (the grid clipped to the satellite scene, with the share of the AOI outside it).
 
     Returns
     -------
@@ -147,8 +155,8 @@ def check_resources(workflow: Any, *, out_root: str | os.PathLike[str] | None = 
         One sentence per problem, each with its estimate and what to change; empty when the
         run fits.
     """
-    from geofire.aoi import load_aoi
     from geofire.grid import open_raster
+    from geofire.processing_grid import workflow_grid
 
     problems: list[str] = []
     try:
@@ -156,18 +164,21 @@ def check_resources(workflow: Any, *, out_root: str | os.PathLike[str] | None = 
     except ConfigError as exc:
         return [str(exc)]
     try:
-        if aoi is None:
-            aoi = load_aoi(workflow.aoi, crs=workflow.crs, name=workflow.name)
-        rows, cols = grid_shape(aoi.bounds, workflow.resolution_m, workflow.margin_m)
+        if grid is None:
+            grid = workflow_grid(workflow, aoi)
     except (GeofireError, ValueError) as exc:
         return [f"cannot estimate the processing grid: {exc}"]
+    rows, cols = grid.grid.shape
     pixels = rows * cols
     res = f"{workflow.resolution_m:g} m"
+    clipped = ", clipped to the satellite scene" if grid.clipped else ""
     if pixels > limit:
         problems.append(
-            f"the grid would be {cols} x {rows} = {_si(pixels)} pixels at {res} (AOI {aoi.name!r} plus "
-            f"margin_m={workflow.margin_m:g}); the limit is {_si(limit)}: use a coarser resolution_m, a smaller AOI "
-            f"or margin_m, or raise {MAX_GRID_PIXELS_ENV}")
+            f"the grid would be {cols} x {rows} = {_si(pixels)} pixels at {res} (AOI {grid.aoi.name!r} plus "
+            f"margin_m={workflow.margin_m:g}{clipped}); the limit is {_si(limit)}: use a coarser resolution_m, a "
+            f"smaller AOI or margin_m, or raise {MAX_GRID_PIXELS_ENV}")
+    if grid.clipped and notices is not None:
+        notices.append(str(grid.notice()))
     staging: list[tuple[str, int]] = []
     sat = getattr(workflow, "satellite", None)
     if sat is not None:

@@ -43,6 +43,7 @@ from geofire import __version__
 from geofire.aoi import load_aoi
 from geofire.errors import ConfigError, GeofireError, InputDataError
 from geofire.grid import atomic_output
+from geofire.processing_grid import workflow_grid
 from geofire.stages import ALL_STEPS as _STAGE_STEPS
 from geofire.stages import STAGES
 from geofire.stages.contract import RunSettings, Step, StepContext
@@ -176,16 +177,31 @@ def make_context(wf: Workflow, step: Step | str, *, run_dir: str | os.PathLike[s
     Returns
     -------
     geofire.stages.contract.StepContext
+        With the run's grid as a run would decide it (:func:`geofire.processing_grid.workflow_grid`).
     """
     if isinstance(step, str):
         by_name = {s.name: s for s in ALL_STEPS}
         if step not in by_name:
             raise ConfigError(f"no step {step!r}; the steps are: {', '.join(by_name)}")
         step = by_name[step]
-    return StepContext(config=step.config_of(wf), settings=RunSettings.of(wf),
-                       aoi=aoi if aoi is not None else load_aoi(wf.aoi, crs=wf.crs, name=wf.name),
+    if aoi is None:
+        aoi = load_aoi(wf.aoi, crs=wf.crs, name=wf.name)
+    settings = RunSettings.of(wf, grid_window=workflow_grid(wf, aoi).window)
+    return StepContext(config=step.config_of(wf), settings=settings, aoi=aoi,
                        run_dir=Path(run_dir), inputs=inputs if inputs is not None else {},
                        progress=progress or (lambda msg: None))
+
+
+def _shared_key(wf: Workflow, wf_json: dict[str, Any], fps: FingerprintCache,
+                grid_window: tuple[int, int, int, int] | None) -> dict[str, Any]:
+    """The part of every step's cache key: the top-level fields, the AOI file's fingerprint and,
+    when the grid is clipped to the satellite scene, its window (decided by the scene's extent,
+    so a new scene that changes the grid reruns every step that works on it)."""
+    shared = {k: wf_json.get(k) for k in _SHARED_FIELDS}
+    shared["aoi_fingerprint"] = fps.path(wf.aoi)
+    if grid_window is not None:
+        shared["grid_window"] = list(grid_window)
+    return shared
 
 
 def _step_names() -> list[str]:
@@ -502,8 +518,12 @@ def run_workflow(
 
     root = Path(out_root) if out_root is not None else Path.cwd() / "outputs" / wf.name
     aoi = load_aoi(wf.aoi, crs=wf.crs, name=wf.name)
+    # the grid of the run, the same in every step: the AOI grid clipped to the satellite scene
+    # (an InputDataError naming both bounds when they do not overlap, before anything is written)
+    grid = workflow_grid(wf, aoi)
+    settings = RunSettings.of(wf, grid_window=grid.window)
     # memory and disk, before anything is allocated or written
-    resources = check_resources(wf, out_root=root, aoi=aoi)
+    resources = check_resources(wf, out_root=root, aoi=aoi, grid=grid)
     if resources:
         raise ConfigError("\n".join(resources))
 
@@ -517,8 +537,7 @@ def run_workflow(
         run_id, run_dir = _new_run_dir(root)
         fps = FingerprintCache(root / ".fingerprints.json")
         wf_json = wf.to_json()
-        shared = {k: wf_json.get(k) for k in _SHARED_FIELDS}
-        shared["aoi_fingerprint"] = fps.path(wf.aoi)
+        shared = _shared_key(wf, wf_json, fps, grid.window)
         code = code_fingerprint()
         manifest: dict[str, Any] = {
             "geofire_manifest": 1,
@@ -570,7 +589,7 @@ def run_workflow(
                 record = _try_reuse(step, key_for(guess), guess, prev_dir, old, run_dir, fps,
                                     force or i >= rerun_from)
                 if record is None:
-                    record = _run_step(step, wf, aoi, run_dir, produced, notify)
+                    record = _run_step(step, wf, settings, aoi, run_dir, produced, notify)
                     if record.status == "ran":
                         record.used_inputs = sorted(set(needs) | set(record.used_inputs))
                         record.output_fingerprints = {k: fps.path(run_dir / v) for k, v in record.outputs.items()}
@@ -597,7 +616,6 @@ def run_workflow(
         result = RunResult(wf.name, run_id, run_dir, status, records, manifest_path)
         if status == "succeeded":
             _point_latest(root, run_id)
-            settings = RunSettings.of(wf)
             for stage in STAGES:
                 for hook in stage.on_success:
                     hook(run_dir, settings, getattr(wf, stage.section, None), aoi)
@@ -706,11 +724,11 @@ class _TrackingInputs(dict[str, Path]):
         return dict(super().items())
 
 
-def _run_step(step: Step, wf: Workflow, aoi: Any, run_dir: Path, produced: dict[str, Path],
+def _run_step(step: Step, wf: Workflow, settings: RunSettings, aoi: Any, run_dir: Path, produced: dict[str, Path],
               notify: ProgressFn) -> StepRecord:
     notify("start", step.name, step.description or "running")
     inputs = _TrackingInputs(produced)
-    ctx = StepContext(config=step.config_of(wf), settings=RunSettings.of(wf), aoi=aoi, run_dir=run_dir,
+    ctx = StepContext(config=step.config_of(wf), settings=settings, aoi=aoi, run_dir=run_dir,
                       inputs=inputs, progress=lambda msg: notify("message", step.name, msg))
     before = _file_stamps(run_dir)
     t0 = time.perf_counter()
