@@ -1,7 +1,7 @@
 """Routing outputs: the routes as a frame (``routes.geojson`` is it, written by the RFC 7946
 writer :func:`geofire.export.geojson.write_geojson` in the routing step), the
 ``routes``/``shelters``/``trigger_points`` GeoPackage layers and a PNG quicklook of the routes
-over the fire arrival raster."""
+over the fire arrival raster (drawn with :mod:`geofire.cartography`, as the export's maps)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ from geofire import layers as L
 from geofire.grid import GeoGrid, atomic_output
 from geofire.routing.evacuation import EvacuationResult, Place, RoutePlanner
 
-__all__ = ["route_id", "routes_frame", "routing_layers", "write_routing_gpkg", "plot_routes"]
+__all__ = ["route_id", "routes_frame", "routing_layers", "write_routing_gpkg", "plot_routes", "MAX_NAMED_STARTS"]
 
 log = logging.getLogger(__name__)
 
@@ -168,51 +168,118 @@ def write_routing_gpkg(path: str | os.PathLike[str], layers: dict[str, Any]) -> 
     return Path(path)
 
 
-def plot_routes(path: str | os.PathLike[str], planner: RoutePlanner, results: Sequence[EvacuationResult],
-                shelters: Sequence[Place], *, arrival_min: np.ndarray | None, grid: GeoGrid | None,
-                title: str = "", synthetic: bool = False) -> Path:
-    """PNG: fire arrival raster, road network, routes (by rank), starts and shelters."""
-    import matplotlib
+#: Starts and shelters are named on ``routes.png`` only up to this many starts (beyond it the
+#: names would hide the map; the legend counts the people instead).
+MAX_NAMED_STARTS = 12
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import LineCollection
 
-    fig, ax = plt.subplots(figsize=(12, 8), dpi=110)
+def _route_extent(planner: RoutePlanner, results: Sequence[EvacuationResult], shelters: Sequence[Place],
+                  grid: GeoGrid | None) -> tuple[float, float, float, float]:
     csr = planner.csr
-    if arrival_min is not None and grid is not None:
+    xs = [float(np.min(csr.x)), float(np.max(csr.x))] if csr.n_nodes else []
+    ys = [float(np.min(csr.y)), float(np.max(csr.y))] if csr.n_nodes else []
+    xs += [r.start.x for r in results] + [s.x for s in shelters]
+    ys += [r.start.y for r in results] + [s.y for s in shelters]
+    if grid is not None:
         b = grid.bounds
-        im = ax.imshow(np.ma.masked_invalid(arrival_min / 60.0), extent=(b[0], b[2], b[1], b[3]),
-                       cmap="inferno_r", alpha=0.75, origin="upper")
-        fig.colorbar(im, ax=ax, shrink=0.7, label="fire arrival (hours after reference time)")
-    segs = [np.asarray(g.coords) for g in csr.slot_geometries()]
-    ax.add_collection(LineCollection(segs, colors="0.45", linewidths=0.5))
-    colors = ["#00c000", "#0070ff", "#c000c0", "#00c0c0", "#808000"]
+        xs += [b[0], b[2]]
+        ys += [b[1], b[3]]
+    if not xs:
+        return (0.0, 0.0, 1000.0, 1000.0)
+    return (min(xs), min(ys), max(xs), max(ys))
+
+
+def _name_places(ax: Any, results: Sequence[EvacuationResult], shelters: Sequence[Place]) -> None:
+    """Names of the starts (with their best ETA, or NO SAFE ROUTE) and shelters, when few."""
+    if len(results) > MAX_NAMED_STARTS:
+        return
     seen: dict[tuple[int, int], int] = {}
+    box = {"boxstyle": "round,pad=0.2", "facecolor": "white", "alpha": 0.85, "edgecolor": "none"}
     for res in results:
-        for r in res.routes:
-            c = np.asarray(r.geometry.coords)
-            ax.plot(c[:, 0], c[:, 1], color=colors[(r.rank - 1) % len(colors)], lw=2.6 if r.rank == 1 else 1.4,
-                    label=f"{r.start_id}->{r.shelter_id} #{r.rank}: {r.travel_time_s / 60:.0f} min, slack "
-                    + ("inf" if not math.isfinite(r.min_slack_s) else f"{r.min_slack_s / 60:.0f} min"))
-        ax.plot(res.start.x, res.start.y, "o", ms=8, mfc="#1f77ff", mec="k")
         key = (round(res.start.x), round(res.start.y))
         k = seen.get(key, 0)  # evacuees at the same place: stack their labels
         seen[key] = k + 1
-        ax.annotate(res.start.id + ("" if res.routes else " (NO SAFE ROUTE)"), (res.start.x, res.start.y),
-                    fontsize=8, xytext=(4, 4 + 10 * k), textcoords="offset points")
+        what = f"{res.routes[0].travel_time_s / 60:.0f} min" if res.routes else "NO SAFE ROUTE"
+        ax.annotate(f"{res.start.name or res.start.id}: {what}", (res.start.x, res.start.y), fontsize=7,
+                    xytext=(6, 4 + 11 * k), textcoords="offset points", zorder=12, annotation_clip=True,
+                    color="#b00000" if not res.routes else "black", bbox=box)
     for s in shelters:
-        ax.plot(s.x, s.y, "s", ms=9, mfc="yellow", mec="k")
-        ax.annotate(s.id, (s.x, s.y), fontsize=8, xytext=(4, -10), textcoords="offset points")
-    ax.set_aspect("equal")
-    ax.autoscale_view()
-    ax.set_xlabel("easting (m)")
-    ax.set_ylabel("northing (m)")
-    ax.set_title((("SYNTHETIC INPUTS - " if synthetic else "") + (title or "escape routes")), fontsize=10)
-    if results and any(r.routes for r in results):
-        ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.3, 1.0), borderaxespad=0.0)
-    fig.tight_layout()
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-    plt.close(fig)
-    return Path(path)
+        ax.annotate(s.name or s.id, (s.x, s.y), fontsize=7, xytext=(6, -12), textcoords="offset points", zorder=12,
+                    annotation_clip=True, bbox=box)
+
+
+def plot_routes(path: str | os.PathLike[str], planner: RoutePlanner, results: Sequence[EvacuationResult],
+                shelters: Sequence[Place], *, arrival_min: np.ndarray | None, grid: GeoGrid | None,
+                title: str = "", synthetic: bool = False, reference_time: datetime | None = None,
+                dpi: int = 110) -> Path:
+    """PNG: the routes over the fire arrival, in the cartography of the export's maps.
+
+    The fire by arrival time on the fire ramp (colour bar), the road network, the best route of
+    every start (blue) and its alternatives (light blue, dashed), the people (ringed in red
+    without a safe route) and the shelters (yellow); the legend counts the people per status,
+    so the figure keeps its size whatever their number.
+
+    Parameters
+    ----------
+    path : path-like
+        The PNG.
+    planner : RoutePlanner
+        The planner (its road graph is drawn; its clock gives the reference time).
+    results : sequence of EvacuationResult
+        One per start.
+    shelters : sequence of Place
+        The shelters.
+    arrival_min : ndarray or None
+        Fire arrival, minutes since the reference time, on ``grid``.
+    grid : GeoGrid or None
+        The arrival raster's grid.
+    title : str, optional
+        The title (the departure time, UTC, is added).
+    synthetic : bool, optional
+        Synthetic inputs (stamp).
+    reference_time : datetime, optional
+        The clock origin (default: the planner's clock).
+    dpi : int, optional
+        Resolution.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    from geofire import cartography as C
+
+    col = C.COLOURS
+    ref = reference_time or (planner.clock.reference_time if planner.clock is not None else None)
+    dep = min((r.depart_s for r in results if math.isfinite(r.depart_s)), default=0.0)
+    head = title or "escape routes"
+    full = f"{head}, departing {C.utc(ref + timedelta(seconds=dep))}" if ref is not None else head
+    fig, ax = C.map_axes(extent=_route_extent(planner, results, shelters, grid), crs=planner.csr.crs, title=full,
+                         facecolor="black", figsize=(9.0, 7.0))
+    fire = None
+    if arrival_min is not None and grid is not None and np.isfinite(arrival_min).any():
+        a = np.asarray(arrival_min, dtype="float32")
+        fire = C.draw_fire(ax, a, grid.bounds, norm=C.fire_norm(float(np.nanmin(a)), float(np.nanmax(a))), zorder=2)
+    C.add_lines(ax, [np.asarray(g.coords)[:, :2] for g in planner.csr.slot_geometries()], color=col["road_other"],
+                lw=0.8, zorder=4, label="road")
+    handles = [C.line_handle("road", col["road_other"], lw=0.8)]
+    alt = [np.asarray(rt.geometry.coords)[:, :2] for r in results for rt in r.routes[1:]]
+    best = [np.asarray(r.routes[0].geometry.coords)[:, :2] for r in results if r.routes]
+    if best:
+        C.add_lines(ax, best, color="white", lw=3.8, alpha=0.8, zorder=7.9)
+        C.add_lines(ax, best, color=col["route"], lw=2.4, zorder=8, label="best route")
+        handles.append(C.line_handle("best route", col["route"], lw=2.4))
+    if alt:
+        C.add_lines(ax, alt, color=col["route_static"], lw=1.4, ls="--", zorder=7.5, label="alternative route")
+        handles.append(C.line_handle("alternative route", col["route_static"], lw=1.4, ls="--"))
+    refuge = [str((r.shelter_in_place or {}).get("node", "")) for r in results]
+    handles += C.draw_evacuees(ax, [r.start.x for r in results], [r.start.y for r in results],
+                               C.evacuee_classes([r.status for r in results], refuge))
+    handles += C.draw_shelters(ax, [s.x for s in shelters], [s.y for s in shelters])
+    _name_places(ax, results, shelters)
+    C.add_scale_bar(ax)
+    C.add_north_arrow(ax, crs=planner.csr.crs)
+    C.add_legend(ax, handles, outside=True)
+    if fire is not None:
+        C.add_fire_colorbar(ax, fire, reference_time=ref)
+    C.label_inputs(fig, synthetic=synthetic)
+    return C.save_figure(fig, path, dpi=dpi)
