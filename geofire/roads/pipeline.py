@@ -423,45 +423,67 @@ def build_road_graph(
 
 
 def plot_road_graph(G: nx.MultiDiGraph, path: str | os.PathLike[str], *, title: str = "", synthetic: bool = False,
-                    background: tuple[np.ndarray, Any] | None = None) -> Path:
-    """PNG of the road graph coloured by condition (the paper's Fig. 1 colours: green = good,
-    white = poor; grey = unknown) over the NDVI when given."""
-    import matplotlib
+                    background: tuple[np.ndarray, Any] | None = None, valid_time: Any = None) -> Path:
+    """PNG of the road graph coloured by condition, in the cartography of the export's maps.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import LineCollection
+    The paper's Fig. 1 colours (green good, white poor, grey unknown; as ``map_road_condition``),
+    over the NDVI when given (its grey scale on a colour bar); ticks in km, scale bar, north
+    arrow, the synthetic/real stamp below the map.
 
-    from geofire.grid import atomic_output
+    Parameters
+    ----------
+    G : networkx.MultiDiGraph
+        The rated road graph (``G.graph["crs"]``, edge ``condition`` and ``geometry``).
+    path : path-like
+        The PNG.
+    title : str, optional
+        The title (``valid_time`` is added, UTC).
+    synthetic : bool, optional
+        Synthetic inputs (stamp).
+    background : tuple, optional
+        (NDVI array, its GeoGrid).
+    valid_time : datetime, optional
+        When the imagery that rated the roads was taken.
+
+    Returns
+    -------
+    pathlib.Path
+    """
+    import shapely
+
+    from geofire import cartography as C
     from geofire.roads.merge import physical_edges
 
-    fig, ax = plt.subplots(figsize=(8, 8), dpi=100)
-    ax.set_facecolor("black")
-    if background is not None:
-        arr, grid = background
-        b = grid.bounds
-        ax.imshow(arr, extent=(b[0], b[2], b[1], b[3]), cmap="Greys_r", vmin=-0.2, vmax=0.9, alpha=0.6)
-    colours = {"good": "#2ecc40", "poor": "#ffffff", "unknown": "#888888"}
-    segs: dict[str, list[np.ndarray]] = {}
+    geoms, conds = [], []
     for u, v, _k, d in physical_edges(G):
         g = d.get("geometry")
-        xy = np.asarray(g.coords) if g is not None else np.array([[G.nodes[u]["x"], G.nodes[u]["y"]],
-                                                                   [G.nodes[v]["x"], G.nodes[v]["y"]]])
-        segs.setdefault(d.get("condition", "unknown"), []).append(xy)
-    for c, lst in segs.items():
-        ax.add_collection(LineCollection(lst, colors=colours.get(c, "#888888"), linewidths=1.5,
-                                         label=f"{c} ({len(lst)})"))
-    ax.autoscale()
-    ax.set_aspect("equal")
-    ax.legend(loc="lower right", fontsize=8)
-    t = title or "road graph"
-    if synthetic:
-        t += "  [SYNTHETIC INPUT]"
-    ax.set_title(t, fontsize=10)
-    ax.ticklabel_format(useOffset=False, style="plain")
-    ax.tick_params(labelsize=7)
-    dst = Path(path)
-    with atomic_output(dst) as tmp:
-        fig.savefig(tmp, format="png", bbox_inches="tight")
-    plt.close(fig)
-    return dst
+        if g is None:
+            g = shapely.LineString([(G.nodes[u]["x"], G.nodes[u]["y"]), (G.nodes[v]["x"], G.nodes[v]["y"])])
+        geoms.append(g)
+        conds.append(d.get("condition", "unknown"))
+    segs = C.road_segments(geoms, conds)
+    counts = {k: len(v) for k, v in segs.items()}
+    if geoms:
+        x0, y0, x1, y1 = (float(b) for b in shapely.total_bounds(np.array(geoms, dtype=object)))
+    elif background is not None:
+        x0, y0, x1, y1 = background[1].bounds
+    else:
+        x0, y0, x1, y1 = 0.0, 0.0, 1000.0, 1000.0
+    pad = 0.03 * max(x1 - x0, y1 - y0, 1.0)
+    head = title or "road graph"
+    fig, ax = C.map_axes(extent=(x0 - pad, y0 - pad, x1 + pad, y1 + pad), crs=G.graph.get("crs"),
+                         title=f"{head}, {C.utc(valid_time)}" if valid_time is not None else head,
+                         facecolor="black", figsize=(8.0, 8.0))
+    ndvi = None
+    if background is not None:
+        arr, grid = background
+        ndvi = ax.imshow(arr, extent=C.imshow_extent(grid.bounds), cmap="Greys_r", vmin=-0.2, vmax=0.9, alpha=0.6,
+                         zorder=1)
+    C.draw_roads(ax, segs, lw=1.5, counts=counts)
+    C.add_scale_bar(ax)
+    C.add_north_arrow(ax, crs=G.graph.get("crs"))
+    C.add_legend(ax, C.road_handles(tuple(segs), counts=counts), outside=True)
+    if ndvi is not None:
+        C.add_colorbar(ax, ndvi, label="NDVI (background)")
+    C.label_inputs(fig, synthetic=synthetic)
+    return C.save_figure(fig, path, dpi=100)
