@@ -1,6 +1,6 @@
 """What an evacuation run writes: the summary (``evacuation.json``), the GeoPackage layers
 ``evacuation_zones`` and ``road_load``, and the quicklook of the arrival curves and the worst
-queues."""
+queues (drawn with :mod:`geofire.cartography`, as the export's maps)."""
 
 from __future__ import annotations
 
@@ -216,10 +216,68 @@ def write_layers(path: str | os.PathLike[str], layers: Mapping[str, Any]) -> Pat
     return Path(path)
 
 
+def _arrival_curves(ax: Any, plans: Sequence[PlanOutcome], recommended: str, total_persons: float,
+                    reference_time: datetime | None) -> None:
+    from geofire import cartography as C
+
+    colours = {"simultaneous": "#d62728", "trigger": "#9467bd", "staged": "#2ca02c", "free_flow": "#7f7f7f"}
+    for p in plans:
+        t = np.sort(np.array([p.result.safe_s[v.id] for v in p.trips if v.id in p.result.safe_s], float))
+        persons = {v.id: v.persons for v in p.trips}
+        w = np.array([persons[v] for v in sorted(p.result.safe_s, key=lambda k: p.result.safe_s[k])], float)
+        style = "--" if p.name == "free_flow" else "-"
+        label = f"{p.name}{' (recommended)' if p.name == recommended else ''}: caught {p.persons('caught'):.0f}"
+        ax.step(t / 60.0, np.cumsum(w), where="post", ls=style, color=colours.get(p.name, "k"), label=label)
+    ax.axhline(total_persons, color="0.6", lw=0.8)
+    since = C.utc(reference_time) if reference_time is not None else "the reference time"
+    ax.set_xlabel(f"minutes after {since}")
+    ax.set_ylabel("people safe at a shelter")
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.grid(alpha=0.3)
+
+
+def _queue_map(mx: Any, best: PlanOutcome, link_geoms: Mapping[str, Any], crs: Any) -> None:
+    """The worst queues of a plan on the roads, in the road-load classes of the GeoPackage style."""
+    from geofire import cartography as C
+
+    geoms = [g for g in link_geoms.values() if g is not None and not g.is_empty]
+    if geoms:
+        import shapely
+
+        x0, y0, x1, y1 = (float(b) for b in shapely.total_bounds(np.array(geoms, dtype=object)))
+    else:
+        x0, y0, x1, y1 = 0.0, 0.0, 1000.0, 1000.0
+    pad = 0.03 * max(x1 - x0, y1 - y0, 1.0)
+    C.map_axes(extent=(x0 - pad, y0 - pad, x1 + pad, y1 + pad), crs=crs, ax=mx,
+               title=f"worst queues ({best.name} plan)")
+    C.add_lines(mx, [np.asarray(g.coords)[:, :2] for g in geoms], color="#bfbfbf", lw=0.5, zorder=2, label="road")
+    handles = [C.line_handle("road", "#bfbfbf", lw=0.5)]
+    peak: dict[str, float] = {}
+    for r in best.result.road_load:
+        peak[r.link] = max(peak.get(r.link, 0.0), r.queue)
+    worst = sorted((k for k, q in peak.items() if q > 0.5 and k in link_geoms), key=lambda k: -peak[k])[:200]
+    for lo, hi, label, colour, width in C.QUEUE_CLASSES[1:]:
+        sel = [k for k in worst if lo <= peak[k] < hi]
+        if sel:
+            lw = 0.8 + 1.4 * width
+            text = f"{label} ({len(sel)} roads)"
+            C.add_lines(mx, [np.asarray(link_geoms[k].coords)[:, :2] for k in sel], color=colour, lw=lw,
+                        zorder=3 + lo / 100.0, label=text)
+            handles.append(C.line_handle(text, colour, lw=lw))
+    C.add_scale_bar(mx)
+    C.add_north_arrow(mx, crs=crs)
+    C.add_legend(mx, handles, outside=True, title="peak mean queue")
+
+
 def plot_evacuation(path: str | os.PathLike[str], plans: Sequence[PlanOutcome], recommended: str,
                     link_geoms: Mapping[str, Any], *, total_persons: float, title: str = "",
-                    synthetic: bool = False) -> Path:
+                    synthetic: bool = False, reference_time: datetime | None = None, crs: Any = None) -> Path:
     """PNG: people safe over time per plan (left) and the worst queues of the recommended plan (right).
+
+    The map follows :mod:`geofire.cartography` (ticks in km, scale bar, north arrow, the
+    synthetic/real stamp below everything); the queues are in the classes of the ``road_load``
+    style of the GeoPackage.
 
     Parameters
     ----------
@@ -234,53 +292,27 @@ def plot_evacuation(path: str | os.PathLike[str], plans: Sequence[PlanOutcome], 
     total_persons
         Everyone simulated (the curves' ceiling).
     title
-        Figure title.
+        Figure title (the reference time, UTC, is added when given).
     synthetic
         Say "SYNTHETIC" on the figure.
+    reference_time
+        The clock origin of the simulation (UTC).
+    crs
+        The CRS of ``link_geoms`` (turns the north arrow to true north).
 
     Returns
     -------
     pathlib.Path
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.collections import LineCollection
 
-    fig, (ax, mx) = plt.subplots(1, 2, figsize=(14, 6), dpi=100)
-    colours = {"simultaneous": "#d62728", "trigger": "#9467bd", "staged": "#2ca02c", "free_flow": "#7f7f7f"}
-    for p in plans:
-        t = np.sort(np.array([p.result.safe_s[v.id] for v in p.trips if v.id in p.result.safe_s], float))
-        persons = {v.id: v.persons for v in p.trips}
-        w = np.array([persons[v] for v in sorted(p.result.safe_s, key=lambda k: p.result.safe_s[k])], float)
-        style = "--" if p.name == "free_flow" else "-"
-        label = f"{p.name}{' (recommended)' if p.name == recommended else ''}: caught {p.persons('caught'):.0f}"
-        ax.step(t / 60.0, np.cumsum(w), where="post", ls=style, color=colours.get(p.name, "k"), label=label)
-    ax.axhline(total_persons, color="0.6", lw=0.8)
-    ax.set_xlabel("minutes after the reference time")
-    ax.set_ylabel("people safe at a shelter")
-    ax.legend(loc="lower right", fontsize=8)
-    ax.grid(alpha=0.3)
-    best = next(p for p in plans if p.name == recommended)
-    segs = [np.asarray(g.coords) for g in link_geoms.values()]
-    mx.add_collection(LineCollection(segs, colors="0.75", linewidths=0.5))
-    peak: dict[str, float] = {}
-    for r in best.result.road_load:
-        peak[r.link] = max(peak.get(r.link, 0.0), r.queue)
-    worst = sorted((k for k, q in peak.items() if q > 0.5 and k in link_geoms), key=lambda k: -peak[k])[:200]
-    if worst:
-        q = np.array([peak[k] for k in worst])
-        lc = LineCollection([np.asarray(link_geoms[k].coords) for k in worst], array=q, cmap="magma_r",
-                            linewidths=1.0 + 3.0 * q / q.max())
-        mx.add_collection(lc)
-        fig.colorbar(lc, ax=mx, shrink=0.7, label="peak mean queue (vehicles halted)")
-    mx.autoscale()
-    mx.set_aspect("equal")
-    mx.set_title(f"worst queues ({recommended} plan)", fontsize=10)
-    fig.suptitle(("SYNTHETIC - " if synthetic else "") + title, fontsize=11)
+    from geofire import cartography as C
+
+    fig, (ax, mx) = plt.subplots(1, 2, figsize=(14, 6))
+    _arrival_curves(ax, plans, recommended, total_persons, reference_time)
+    _queue_map(mx, next(p for p in plans if p.name == recommended), link_geoms, crs)
+    head = title or "evacuation"
+    fig.suptitle(f"{head}, from {C.utc(reference_time)}" if reference_time is not None else head, fontsize=11)
     fig.tight_layout()
-    with atomic_output(path, suffix=".png") as tmp:
-        fig.savefig(tmp, format="png")
-    plt.close(fig)
-    return Path(path)
+    C.label_inputs(fig, synthetic=synthetic)
+    return C.save_figure(fig, path, dpi=100)
