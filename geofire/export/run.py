@@ -527,7 +527,7 @@ def _export_quicklooks(ex: _Export, layers: Mapping[str, Any], rasters: list[Pat
     from geofire.export import quicklooks
 
     ex.say("drawing quicklooks")
-    ex.out.update(quicklooks.draw_all(ex.run, layers, rasters=rasters, s2_stack=s2, name=ex.name,
+    ex.out.update(quicklooks.draw_all(ex.run, layers, rasters=rasters, s2_stack=s2, name=ex.opts.place or ex.name,
                                       synthetic=ex.synthetic, reference_time=ex.reference_time,
                                       observed_at=observed_at, dpi=ex.opts.dpi, animation=ex.opts.animation,
                                       frames=ex.opts.animation_frames, frame_ms=ex.opts.frame_ms))

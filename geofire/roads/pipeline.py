@@ -313,6 +313,7 @@ def build_road_graph(
     synthetic: bool = False,
     title: str = "",
     dem_path: str | os.PathLike[str] | None = None,
+    valid_time: Any = None,
 ) -> tuple[Path, dict[str, Any]]:
     """Road graph from a mask and/or vectors, rated by NDVI, written with ``write_graph``.
 
@@ -348,6 +349,8 @@ def build_road_graph(
         DEM raster (heights in metres, any CRS): walking speeds per edge and direction from
         slope (:func:`geofire.roads.condition.apply_walk_slope`, Tobler's hiking function);
         without it walking is on flat ground.
+    valid_time : datetime, optional
+        The time the quicklook's title names (UTC); the workflow's reference time.
 
     Returns
     -------
@@ -418,7 +421,7 @@ def build_road_graph(
         **({"walk_slope": slope} if slope is not None else {}),
     }
     if quicklook_path is not None:
-        plot_road_graph(G, quicklook_path, title=title, synthetic=synthetic, background=ndvi)
+        plot_road_graph(G, quicklook_path, title=title, synthetic=synthetic, background=ndvi, valid_time=valid_time)
     return path, summary
 
 

@@ -83,6 +83,7 @@ class _Run:
     out_dir: Path
     synthetic: bool = False
     progress: Callable[[str], None] = field(default=lambda msg: None)
+    name: str = ""
 
     def path(self, relative: str) -> Path:
         p = self.out_dir / relative
@@ -111,7 +112,7 @@ def forecast_grid(inputs: Mapping[str, Path], fallback: GeoGrid) -> GeoGrid:
 
 def forecast(config: FireSpreadConfig, *, grid: GeoGrid, reference_time: datetime, out_dir: str | Path,
              inputs: Mapping[str, Path] | None = None, synthetic: bool = False,
-             progress: Callable[[str], None] | None = None) -> dict[str, Path]:
+             progress: Callable[[str], None] | None = None, name: str = "") -> dict[str, Path]:
     """Run one fire-spread forecast and write its products.
 
     Parameters
@@ -133,6 +134,8 @@ def forecast(config: FireSpreadConfig, *, grid: GeoGrid, reference_time: datetim
         Mark every output as synthetic.
     progress
         Called with one-line status messages.
+    name
+        The workflow (or place) name, in the quicklooks' titles.
 
     Returns
     -------
@@ -145,7 +148,7 @@ def forecast(config: FireSpreadConfig, *, grid: GeoGrid, reference_time: datetim
     geofire.errors.InputDataError
         No ignition, an ignition outside the grid, or an unreadable input.
     """
-    run = _Run(inputs or {}, reference_time, Path(out_dir), synthetic, progress or (lambda msg: None))
+    run = _Run(inputs or {}, reference_time, Path(out_dir), synthetic, progress or (lambda msg: None), name)
     return _forecast(run, config, grid)
 
 
@@ -464,7 +467,7 @@ def _forecast(ctx: _Run, cfg: FireSpreadConfig, grid: GeoGrid) -> dict[str, Path
     outputs[P.FIRE_SPREAD_VECTORS] = write_isochrones(ctx.path("work/fire_spread.gpkg"), iso)
     if cfg.quicklooks:
         ctx.progress("fire_spread: quicklooks")
-        quicklook_frames(arrival, grid, times, ctx.path("quicklooks"), ref, synthetic=ctx.synthetic)
+        quicklook_frames(arrival, grid, times, ctx.path("quicklooks"), ref, synthetic=ctx.synthetic, name=ctx.name)
     summary["burned_area_ha"] = float(np.isfinite(arrival).sum() * grid.res[0] * grid.res[1] / 1e4)
     summary["isochrones"] = len(iso)
     outputs[P.FIRE_SPREAD_SUMMARY] = write_json(ctx.path("work/fire_spread.json"), summary)

@@ -268,5 +268,5 @@ def run_evacuation(ctx: StepContext[Config]) -> dict[str, Path]:
             ctx.path("quicklooks/evacuation.png"), plans, best_name, geoms,
             total_persons=totals["persons"],
             title=f"{ctx.name}: {len(vehicles)} vehicles, {totals['persons']:.0f} people; "
-                  f"recommended: {best_name}", synthetic=ctx.synthetic)
+                  f"recommended: {best_name}", synthetic=ctx.synthetic, reference_time=ref, crs=gcrs)
     return out

@@ -15,4 +15,4 @@ def run_fire_spread(ctx: StepContext[Config]) -> dict[str, Path]:
     """Step ``fire_spread``: the forecast on the satellite stack's grid (else the AOI grid)."""
     grid = forecast_grid(ctx.inputs, ctx.grid())
     return forecast(ctx.config, grid=grid, reference_time=ctx.reference_time, out_dir=ctx.run_dir,
-                    inputs=ctx.inputs, synthetic=ctx.synthetic, progress=ctx.progress)
+                    inputs=ctx.inputs, synthetic=ctx.synthetic, progress=ctx.progress, name=ctx.name)

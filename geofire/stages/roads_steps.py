@@ -122,6 +122,7 @@ def run_road_graph(ctx: StepContext[Config]) -> dict[str, Path]:
         condition_params=condition_params(cfg),
         quicklook_path=ctx.path("quicklooks/road_graph.png") if cfg.quicklook else None,
         synthetic=ctx.synthetic, title=f"{ctx.name}: road graph by NDVI condition", dem_path=cfg.dem,
+        valid_time=ctx.reference_time,
     )
     if ndvi is not None:
         _say_unrated_roads(ctx, summary.get("conditions", {}))
