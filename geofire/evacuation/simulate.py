@@ -62,6 +62,8 @@ log = logging.getLogger(__name__)
 SINK_PREFIX = "shelter:"
 _VCLASS = "passenger"
 _TAZ = "shelters"
+#: End of a closure (they are for good), s.
+_FOREVER_S = 1.0e9
 
 
 class SimulationError(GeofireError, RuntimeError):
@@ -388,6 +390,30 @@ def _build_net(d: Path) -> None:
         raise InputDataError(f"evacuation: SUMO netconvert could not build the road network: {r.stderr.strip()[-800:]}")
 
 
+def _write_closures(d: Path, net: SimNetwork) -> None:
+    """``closures.add.xml``: one SUMO rerouter per road the fire closes, closing it to cars from
+    its closing time on (``closingReroute``). Vehicles entering the road or one that leads into
+    it are re-routed at once; the rerouting devices avoid it from then on.
+
+    SUMO's own closures rather than lane permissions changed over TraCI: SUMO 1.28 crashes (a
+    segmentation fault inside the step) one step after lanes are closed that way under heavy
+    traffic; its rerouters close the same roads without it.
+    """
+    into: dict[str, list[str]] = {}
+    for ln in net.links:
+        into.setdefault(ln.v, []).append(ln.id)
+    with open(d / "closures.add.xml", "w") as f:
+        f.write("<additional>\n")
+        for ln in net.links:
+            if not ln.close_s < _FOREVER_S:  # never closes (or after any simulation ends)
+                continue
+            trigger = " ".join(dict.fromkeys([ln.id, *into.get(ln.u, [])]))
+            f.write(f'  <rerouter id={quoteattr("close:" + ln.id)} edges={quoteattr(trigger)}>'
+                    f'<interval begin="{max(ln.close_s, 0.0):.2f}" end="{_FOREVER_S:.0f}">'
+                    f'<closingReroute id={quoteattr(ln.id)} disallow="{_VCLASS}"/></interval></rerouter>\n')
+        f.write("</additional>\n")
+
+
 def _write_demand(d: Path, trips: Sequence[Trip], p: TrafficParams) -> None:
     with open(d / "trips.rou.xml", "w") as f:
         f.write("<routes>\n")
@@ -425,7 +451,6 @@ class _Run:
         self.sink_node = {SINK_PREFIX + s.id: node[s.node] for s in sinks}
         self.reach: np.ndarray | None = None
         self.res = SimResult()
-        self.lanes = {ln.id: max(1, int(ln.lanes)) for ln in net.links}
         self.close = sorted((ln.close_s, ln.id) for ln in net.links if math.isfinite(ln.close_s))
         self.burn = sorted((ln.burn_s, ln.id) for ln in net.links if math.isfinite(ln.burn_s))
         self.burn_of = {ln.id: ln.burn_s for ln in net.links}
@@ -496,7 +521,7 @@ class _Run:
         t = self.t
         closed = False
         while self.ci < len(self.close) and self.close[self.ci][0] <= now:
-            self._close_lanes(self.close[self.ci][1], self.lanes[self.close[self.ci][1]])
+            # SUMO closes the road itself (closures.add.xml); here the way out is updated
             self._closed(self.close[self.ci][1])
             self.res.closed_links += 1
             self.ci += 1
@@ -638,6 +663,7 @@ def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], 
         d.mkdir(parents=True, exist_ok=True)
         _write_plain(d, net, sinks)
         _netconvert(d)
+        _write_closures(d, net)
         close = {ln.id: ln.close_s for ln in net.links}
         late = [t for t in trips if close[t.origin] <= t.depart_s]
         # vehicles leaving after the window stay "travelling" (not yet out)
@@ -658,7 +684,10 @@ def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], 
 
 def _run_child(args: tuple[Any, ...]) -> SimResult:
     d, net, trips, sinks, p = args
-    return _run(d, net, trips, sinks, p, None)
+    try:
+        return _run(d, net, trips, sinks, p, None)
+    except Exception as exc:  # noqa: BLE001 - libsumo's errors do not pickle back to the parent
+        raise SimulationError(f"evacuation: SUMO stopped with an error: {type(exc).__name__}: {exc}") from None
 
 
 def _run_isolated(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec],
@@ -684,7 +713,7 @@ def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSp
     import libsumo as traci
 
     cmd = ["sumo", "-n", str(d / "net.net.xml"), "-r", str(d / "trips.rou.xml"),
-           "-a", f"{d / 'taz.add.xml'},{d / 'edgedata.add.xml'}",
+           "-a", f"{d / 'taz.add.xml'},{d / 'edgedata.add.xml'},{d / 'closures.add.xml'}",
            "--device.rerouting.probability", "1", "--device.rerouting.period", f"{p.reroute_period_s:g}",
            "--device.rerouting.with-taz", "true", "--device.rerouting.pre-period", "0",
            "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
