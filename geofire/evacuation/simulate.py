@@ -8,9 +8,10 @@ with ``libsumo``:
 * every vehicle drives to the nearest *open* shelter by current travel time: the shelters are
   the sink edges of one SUMO traffic assignment zone (TAZ), and the rerouting device
   re-plans every ``reroute_period_s`` against the measured travel times;
-* a road **closes** at its fire arrival minus the safety margin: its lanes are closed to cars,
-  so no vehicle enters it any more and the routers go around it (or a vehicle waits at the
-  closed road when no way round exists);
+* a road **closes** at its fire arrival minus the safety margin: a SUMO rerouter closes it to
+  cars (``closingReroute``), so no vehicle enters it any more; vehicles entering it or a road
+  into it are re-routed at once and the routers go around it (or a vehicle waits at the closed
+  road when no way round exists);
 * a vehicle still **on** a road when the fire reaches it, or still waiting at home / at the
   entry of its first road when the fire reaches that road, is counted **caught** and taken out
   of the simulation; so is a vehicle whose own road has closed before it leaves (it departs
