@@ -187,3 +187,23 @@ def test_qgis_project_lists_both_layers_and_the_traffic_time(run):
     late = gpd.GeoDataFrame({"t_end": [pd.Timestamp(REF) + pd.Timedelta(hours=5, minutes=10)]},
                             geometry=gpd.points_from_xy([0.0], [0.0]))
     assert _time_range(REF, {"road_load": late}, None)[1] == REF + pd.Timedelta(hours=5, minutes=10)
+
+
+def test_web_map_shows_the_zones_with_their_warning_time(run):
+    """The offline web map carries the evacuation zones with their order and warning time (the
+    popup's fields) and its script draws them."""
+    import json as _json
+
+    from geofire.export.run import ExportOptions, export_run
+
+    _, out, _ = run
+    run_dir = out["evacuation_vectors"].parent.parent
+    export_run(run_dir, "t", reference_time=REF, synthetic=False,
+               options=ExportOptions(quicklooks=False, stac=False, geojson=False, print_map=False, sld=False,
+                                     qgis_project=False))
+    text = (run_dir / "web/data.js").read_text(encoding="utf-8")
+    data = _json.loads(text.removeprefix("window.GEOFIRE = ").rstrip().removesuffix(";"))
+    zones = data["layers"]["evacuation_zones"]["features"]
+    assert zones and all({"order", "warn_at", "persons"} <= set(z["properties"]) for z in zones)
+    assert sorted(z["properties"]["order"] for z in zones) == list(range(1, len(zones) + 1))
+    assert "lyr.evacuation_zones" in (run_dir / "web/geofire-map.js").read_text(encoding="utf-8")

@@ -46,9 +46,27 @@ def _run(browser: str, *args: str) -> subprocess.CompletedProcess[str]:
                           capture_output=True, text=True, timeout=120)
 
 
+def _zones(fx) -> None:
+    """Two evacuation zones over the fixture's roads, as the evacuation step writes them."""
+    from datetime import timedelta
+
+    import geopandas as gpd
+    import shapely
+
+    x0, y0, x1, y1 = gpd.read_file(fx.inputs["road_graph"], layer="road_edges").total_bounds
+    xm = (x0 + x1) / 2
+    gpd.GeoDataFrame({"zone_id": ["west", "east"], "name": ["West", "East"], "order": [1, 2],
+                      "warn_at": [REFERENCE_TIME, REFERENCE_TIME + timedelta(minutes=20)], "plan": ["staged"] * 2,
+                      "persons": [25.0, 10.0], "vehicles": [10, 4], "caught_persons": [0.0, 2.5],
+                      "clearance_s": [1800.0, None]},
+                     geometry=[shapely.box(x0, y0, xm, y1), shapely.box(xm, y0, x1, y1)], crs=fx.crs,
+                     ).to_file(fx.run_dir / "work/evacuation.gpkg", layer="evacuation_zones", driver="GPKG")
+
+
 @pytest.fixture(scope="module")
 def web_page(tmp_path_factory) -> Path:
     fx = make_fixture_run(tmp_path_factory.mktemp("browser") / "run", size=100)
+    _zones(fx)
     out = export_run(fx.run_dir, "fixture", reference_time=REFERENCE_TIME, synthetic=True, inputs=fx.inputs,
                      options=ExportOptions(quicklooks=False, stac=False, qgis_project=False, place="Fixture Valley"))
     return Path(out["web_map"])
@@ -81,5 +99,5 @@ def test_web_map_raises_no_script_error_and_builds_every_layer(web_page):
     assert m.group(1) == "[]", m.group(1)
     # Leaflet made the map, the layer switcher lists the layers, the vectors have their canvas
     assert "leaflet-container" in dom and "<canvas" in dom
-    for label in ("Fire isochrones", "Escape routes", "Shelters", "SYNTHETIC"):
+    for label in ("Fire isochrones", "Escape routes", "Shelters", "Evacuation zones", "SYNTHETIC"):
         assert label in dom, label

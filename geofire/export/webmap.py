@@ -41,6 +41,8 @@ WEB_LAYERS: dict[str, tuple[str, ...]] = {
     L.TRIGGER_POINTS: ("status", "latest_departure", "advice"),
     L.SHELTERS: ("shelter_id", "name", "best_for", "blocked"),
     L.EVACUEES: ("start_id", "name", "status", "depart", "latest_safe_departure", "message", "advice"),
+    L.EVACUATION_ZONES: ("zone_id", "name", "order", "warn_at", "plan", "persons", "vehicles", "caught_persons",
+                         "clearance_s"),
 }
 #: Trigger points worth a marker (the others only say the fire never comes).
 _TRIGGER_SHOWN = ("leave before", "cut off by fire", "no safe departure")

@@ -21,6 +21,19 @@ function add(name, title, layer, on) {
 }
 if (lyr.road_edges) add("road_edges", "Roads", L.geoJSON(lyr.road_edges, {style: f => ({
   color: f.properties.condition === "poor" ? "#777" : "#444", weight: 1.5, opacity: 0.7})}), true);
+// evacuation zones: the recommended order of warning, first told to leave darkest
+if (lyr.evacuation_zones) {
+  const last = Math.max(...lyr.evacuation_zones.features.map(f => f.properties.order || 1), 1);
+  add("evacuation_zones", "Evacuation zones (when to leave)", L.geoJSON(lyr.evacuation_zones, {
+    style: f => { const k = ((f.properties.order || 1) - 1) / Math.max(last - 1, 1);
+      return {color: "#3c2878", weight: 1, fillColor: "#3c2878", fillOpacity: 0.45 - 0.35 * k}; },
+    onEachFeature: (f, l) => { const p = f.properties; l.bindPopup(
+      "<b>" + esc(p.name || p.zone_id) + "</b>: #" + esc(p.order) + " to leave, warned <b>" + esc(utc(p.warn_at)) +
+      "</b> (" + esc(p.plan) + " plan)<br>" + esc(p.persons) + " people, " + esc(p.vehicles) + " vehicles" +
+      (p.caught_persons ? "<br><b style='color:#c80000'>" + esc(p.caught_persons) + " people caught by the fire</b>" : "") +
+      (p.clearance_s === null || p.clearance_s === undefined ? "" : "<br>clear after " +
+        esc(Math.round(p.clearance_s / 60)) + " min")); }}), true);
+}
 // fire isochrones: everything the fire reaches by the slider's time
 const RAMP = ["#800026", "#bd0026", "#e31a1c", "#fc4e2a", "#fd8d3c", "#feb24c", "#fed976", "#ffffb2"];
 let iso = null, isoMax = 0;
