@@ -496,15 +496,6 @@ def _raster_titles(descriptions: Mapping[str, str]) -> dict[str, str]:
     return {stem: f"{t} ({stem})" if counts[t] > 1 else t for stem, t in out.items()}
 
 
-def _utc(value: Any) -> datetime:
-    """A time as read from a GeoPackage column (pandas Timestamp, datetime or ISO string) as an
-    aware UTC datetime; naive times are UTC (geofire writes UTC)."""
-    import pandas as pd
-
-    t = pd.Timestamp(value)
-    return (t.tz_localize("UTC") if t.tzinfo is None else t.tz_convert("UTC")).to_pydatetime()
-
-
 def _time_range(reference_time: datetime, layers: Mapping[str, Any],
                 observed_at: datetime | None) -> tuple[datetime, datetime]:
     """The Temporal Controller's range: from the observation (or the reference time) to the
@@ -514,8 +505,9 @@ def _time_range(reference_time: datetime, layers: Mapping[str, Any],
     t1 = reference_time + timedelta(hours=3)
     for name, column in ((L.FIRE_ISOCHRONES, "valid_at"), (L.ROAD_LOAD, "t_end")):
         g = layers.get(name)
-        if g is not None and column in g and len(g):
-            t1 = max(t1, _utc(g[column].max()))
+        last = parse_time(g[column].max()) if g is not None and column in g and len(g) else None
+        if last is not None:
+            t1 = max(t1, last)
     if observed_at:
         t0 = min(t0, observed_at)
     return t0, t1
