@@ -32,6 +32,7 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy geofire
 
 bench: $(STAMP)
+	$(PY) -m pip install -q -e '.[bench]'
 	$(PY) benchmarks/run.py --quick
 
 clean-outputs:
