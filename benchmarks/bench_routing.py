@@ -10,6 +10,15 @@ Cases (printed as a table with ratios; ``--quick`` uses a ~100k-node graph):
   fire (travel times from mixed road speeds), median over random pairs, vs the 100 ms target,
   with the ALT landmark bound (8 landmarks; their build time is reported) and
   ``td_query_straight_line`` with only the straight-line / top-speed bound;
+* peers on the same arcs and lengths (igraph, rustworkx, ``scipy.sparse.csgraph``; each
+  skipped with a note when not installed): ``build_<peer>`` (their graph construction vs the
+  CSR build, never inside a query time), ``p2p_<peer>`` (the static pairs above, A* straight
+  line, vs ``Graph.distances(s, t)`` / ``digraph_dijkstra_shortest_path_lengths(goal=t)``, which
+  stop at the target; scipy cannot stop early and is timed one-to-all only), ``one_to_all_<peer>``
+  (:func:`geofire.routing.search.one_to_all` vs each peer's one-to-all, the pairs' sources) and
+  ``td_vs_one_to_all`` (the time-dependent query above vs the fastest peer's static one-to-all;
+  target: within 2x). Every peer cost must equal geofire's within 1e-6 relative, else the
+  benchmark fails;
 * ``unreachable_fire``: a goal encircled by fire: proved by the bounded backward search from the
   goal (explores only the sealed disc), vs ``networkx.astar_path`` proving no path on the
   static graph with those edges removed;
@@ -33,6 +42,7 @@ import math
 import statistics
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -75,6 +85,268 @@ def _median_time(fn, reps):
     return statistics.median(ts), out
 
 
+# ---- peers on the same graph ---------------------------------------------------------------
+#: Relative tolerance within which a peer's cost must equal geofire's.
+COST_RTOL = 1e-6
+
+
+def _have(module: str) -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec(module) is not None
+
+
+def build_peers(u: np.ndarray, v: np.ndarray, length: np.ndarray, n: int) -> dict[str, tuple[object, float]]:
+    """Each installed peer's graph of the same arcs and lengths, with its build time (seconds).
+
+    Keys ``igraph`` (directed ``igraph.Graph``, lengths in the edge attribute ``"length"``),
+    ``rustworkx`` (``PyDiGraph`` whose edge payload is the length) and ``scipy`` (a CSR matrix;
+    csgraph reads an absent entry as no arc, so a zero-length arc would be lost: checked)."""
+    out: dict[str, tuple[object, float]] = {}
+    if _have("igraph"):
+        import igraph as ig
+
+        t0 = time.perf_counter()
+        g = ig.Graph(n=n, edges=np.column_stack([u, v]), directed=True)
+        g.es["length"] = length.tolist()
+        out["igraph"] = (g, time.perf_counter() - t0)
+    if _have("rustworkx"):
+        import rustworkx as rx
+
+        t0 = time.perf_counter()
+        r = rx.PyDiGraph(multigraph=True)
+        r.add_nodes_from(range(n))
+        r.add_edges_from(list(zip(u.tolist(), v.tolist(), length.tolist(), strict=True)))
+        out["rustworkx"] = (r, time.perf_counter() - t0)
+    import scipy.sparse as sp
+
+    if (length <= 0).any():
+        raise ValueError("scipy.sparse.csgraph drops zero-length arcs; the benchmark graph must not have any")
+    t0 = time.perf_counter()
+    # parallel arcs: csgraph sums duplicates, so keep the shortest of each (u, v) first
+    order = np.lexsort((length, v, u))
+    first = np.ones(order.size, dtype=bool)
+    first[1:] = (u[order][1:] != u[order][:-1]) | (v[order][1:] != v[order][:-1])
+    keep = order[first]
+    A = sp.csr_matrix((length[keep], (u[keep], v[keep])), shape=(n, n))
+    out["scipy"] = (A, time.perf_counter() - t0)
+    return out
+
+
+def peer_p2p(peer: str, graph: object, s: int, t: int) -> float:
+    """Shortest length from ``s`` to ``t`` by the peer's early-stopping query (``inf``: none)."""
+    if peer == "igraph":
+        return float(graph.distances(s, t, weights="length", algorithm="dijkstra")[0][0])  # type: ignore[attr-defined]
+    if peer == "rustworkx":
+        import rustworkx as rx
+
+        d = rx.digraph_dijkstra_shortest_path_lengths(graph, s, float, goal=t)
+        return 0.0 if s == t else float(d[t]) if t in d else math.inf
+    raise ValueError(f"{peer} has no point-to-point query that stops at the target")
+
+
+def peer_one_to_all(peer: str, graph: object, s: int) -> object:
+    """The peer's one-to-all query from ``s``, in its own result type (what is timed)."""
+    if peer == "igraph":
+        return graph.distances(s, weights="length", algorithm="dijkstra")  # type: ignore[attr-defined]
+    if peer == "rustworkx":
+        import rustworkx as rx
+
+        return rx.digraph_dijkstra_shortest_path_lengths(graph, s, float)
+    if peer == "scipy":
+        from scipy.sparse.csgraph import dijkstra
+
+        return dijkstra(graph, directed=True, indices=s)
+    raise ValueError(f"unknown peer {peer!r}")
+
+
+def peer_costs(peer: str, result: object, s: int, n: int) -> np.ndarray:
+    """(n,) costs from a :func:`peer_one_to_all` result (``inf`` = unreachable)."""
+    if peer == "igraph":
+        return np.asarray(result[0], dtype=np.float64)  # type: ignore[index]
+    if peer == "rustworkx":
+        d = np.full(n, np.inf)
+        items = result.items()  # type: ignore[attr-defined]
+        if items:
+            idx, val = zip(*items, strict=True)
+            d[list(idx)] = val
+        d[s] = 0.0  # rustworkx leaves the source out
+        return d
+    return np.asarray(result, dtype=np.float64)
+
+
+def same_costs(a: np.ndarray | float, b: np.ndarray | float) -> bool:
+    """Equal within :data:`COST_RTOL` relative, ``inf`` (unreachable) only where both are."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    fa, fb = np.isfinite(a), np.isfinite(b)
+    if not np.array_equal(fa, fb):
+        return False
+    return bool(np.all(np.abs(a[fa] - b[fa]) <= COST_RTOL * np.maximum(1.0, np.abs(a[fa]))))
+
+
+def _check(ok: bool, what: str) -> None:
+    # a cost mismatch is a failure of the benchmark, not a footnote
+    if not ok:
+        raise AssertionError(f"{what}: costs differ from geofire's beyond {COST_RTOL} relative")
+
+
+def peer_queries(csr, peers: dict[str, tuple[object, float]], pairs: list[tuple[int, int]], *,
+                 landmarks=None, reps: int = 3) -> dict[str, dict[str, float]]:
+    """Median query seconds per library: ``{"p2p": {...}, "p2p_alt": {...}, "one_to_all": {...}}``
+    over ``pairs`` (one-to-all from their sources; ``p2p_alt``: geofire with 8 ALT landmarks on
+    length, built here unless given); every cost checked against geofire's, each query timed as
+    the median of ``reps`` runs."""
+    from geofire.routing.landmarks import build_landmarks
+    from geofire.routing.search import one_to_all, shortest_path
+
+    n = csr.n_nodes
+    p2p: dict[str, list[float]] = {"geofire": []}
+    alt: dict[str, list[float]] = {"geofire": []}
+    ota: dict[str, list[float]] = {"geofire": []}
+    lm = build_landmarks(csr, csr.length_m, 8) if landmarks is None else landmarks
+    for s, t in pairs:
+        tg, res = _median_time(lambda s=s, t=t: shortest_path(csr, s, t), reps)
+        ta, res_a = _median_time(lambda s=s, t=t: shortest_path(csr, s, t, landmarks=lm), reps)
+        _check(same_costs(res.time, res_a.time), "geofire ALT vs A*")
+        p2p["geofire"].append(tg)
+        alt["geofire"].append(ta)
+        to, (cost, _) = _median_time(lambda s=s: one_to_all(csr, s), reps)
+        _check(same_costs(cost[t], res.time), "geofire one_to_all vs shortest_path")
+        ota["geofire"].append(to)
+        for peer, (graph, _) in peers.items():
+            if peer != "scipy":
+                tp, d = _median_time(lambda peer=peer, graph=graph, s=s, t=t: peer_p2p(peer, graph, s, t), reps)
+                _check(same_costs(d, res.time), f"{peer} point-to-point")
+                p2p.setdefault(peer, []).append(tp)
+            tp, r = _median_time(lambda peer=peer, graph=graph, s=s: peer_one_to_all(peer, graph, s), reps)
+            _check(same_costs(peer_costs(peer, r, s, n), cost), f"{peer} one-to-all")
+            ota.setdefault(peer, []).append(tp)
+    med = statistics.median
+    return {"p2p": {k: med(v) for k, v in p2p.items()}, "p2p_alt": {k: med(v) for k, v in alt.items()},
+            "one_to_all": {k: med(v) for k, v in ota.items()}}
+
+
+def _peer_rows(csr, build_s: float, peers: dict[str, tuple[object, float]], q: dict[str, dict[str, float]],
+               td_s: float, n_pairs: int) -> list[dict]:
+    size = f"{csr.n_nodes} nodes, {csr.n_slots} arcs"
+    rows: list[dict] = []
+    for peer, (_, b) in peers.items():
+        rows.append({"name": f"build_{peer}", "size": size, "geofire_s": build_s, "baseline": f"{peer} graph build",
+                     "baseline_s": b, "ratio": b / build_s})
+    g, ga = q["p2p"]["geofire"], q["p2p_alt"]["geofire"]
+    for peer, tp in q["p2p"].items():
+        if peer != "geofire":
+            rows.append({"name": f"p2p_{peer}", "size": f"{csr.n_nodes} nodes, {n_pairs} pairs", "geofire_s": g,
+                         "baseline": f"{peer} Dijkstra to target", "baseline_s": tp, "ratio": tp / g,
+                         "identical_cost": True, "alt_s": round(ga, 5), "alt_ratio": round(tp / ga, 1)})
+    go = q["one_to_all"]["geofire"]
+    for peer, tp in q["one_to_all"].items():
+        if peer != "geofire":
+            rows.append({"name": f"one_to_all_{peer}", "size": f"{csr.n_nodes} nodes, {n_pairs} sources",
+                         "geofire_s": go, "baseline": f"{peer} one-to-all", "baseline_s": tp, "ratio": tp / go,
+                         "identical_cost": True})
+    best = min((p for p in q["one_to_all"] if p != "geofire"), key=q["one_to_all"].__getitem__, default=None)
+    if best is not None:
+        tb = q["one_to_all"][best]
+        rows.append({"name": "td_vs_one_to_all", "size": f"{csr.n_nodes} nodes", "geofire_s": td_s,
+                     "baseline": f"{best} static one-to-all", "baseline_s": tb, "ratio": tb / td_s,
+                     "target": "ratio >= 0.5 (within 2x)", "met": tb / td_s >= 0.5})
+    return rows
+
+
+def _fire_closes(csr, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Closing time per slot of a fire spreading at 0.5 m/s from the centre, 20 min after departure."""
+    cx, cy = x.mean(), y.mean()
+    mx = 0.5 * (x[csr.tails] + x[csr.heads])
+    my = 0.5 * (y[csr.tails] + y[csr.heads])
+    return 1200.0 + np.hypot(mx - cx, my - cy) / 0.5
+
+
+def _random_pairs(csr, k: int, seed: int = 1) -> list[tuple[int, int]]:
+    """``k`` random (source, target) pairs in the largest component."""
+    rng = np.random.default_rng(seed)
+    cand = np.flatnonzero(csr.component == np.bincount(csr.component).argmax())
+    return [tuple(int(t) for t in rng.choice(cand, 2, replace=False)) for _ in range(k)]
+
+
+def scaling(sides: list[int], n_pairs: int, figure: Path) -> list[dict]:
+    """Median query times of geofire and each peer per graph size; writes the log-log figure."""
+    from geofire.routing.csr import CSRGraph
+    from geofire.routing.landmarks import build_landmarks
+    from geofire.routing.search import earliest_arrival
+
+    rows: list[dict] = []
+    for side in sides:
+        u, v, length, speed, x, y = road_like_graph(side)
+        csr = CSRGraph.from_arrays(u, v, length, x, y)
+        pairs = _random_pairs(csr, n_pairs)
+        q = peer_queries(csr, build_peers(u, v, length, csr.n_nodes), pairs)
+        tt = (length / speed)[csr.edge_index]
+        closes = _fire_closes(csr, x, y)
+        lm = build_landmarks(csr, tt, 8)
+        td = [_median_time(partial(earliest_arrival, csr, tt, s, [t], closes=closes, margin=300.0, landmarks=lm),
+                           3)[0] for s, t in pairs]
+        rows.append({"nodes": csr.n_nodes, "td:geofire": statistics.median(td),
+                     **{f"{kind}:{lib}": sec for kind, d in q.items() for lib, sec in d.items()}})
+        print(rows[-1], flush=True)
+    _scaling_figure(rows, figure)
+    return rows
+
+
+def fitted_exponent(nodes: np.ndarray, seconds: np.ndarray) -> float:
+    """Slope of log(seconds) against log(nodes), least squares."""
+    return float(np.polyfit(np.log(nodes), np.log(seconds), 1)[0])
+
+
+def _scaling_figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    nodes = np.array([r["nodes"] for r in rows], dtype=float)
+    colours = {"geofire": "tab:red", "igraph": "tab:blue", "rustworkx": "tab:green", "scipy": "tab:purple"}
+    panels = [("point-to-point (static, by length)", [("p2p", "A*"), ("p2p_alt", "ALT")]),
+              ("one-to-all (static) and time-dependent query", [("one_to_all", "one-to-all"), ("td", "TD query")])]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6), sharey=True)
+    for ax, (title, kinds) in zip(axes, panels, strict=True):
+        for kind, label in kinds:
+            for lib, colour in colours.items():
+                key = f"{kind}:{lib}"
+                if key not in rows[0]:
+                    continue
+                sec = np.array([r[key] for r in rows])
+                name = f"geofire {label}" if lib == "geofire" else lib
+                style = "-" if kind in ("p2p", "one_to_all") else "--"
+                ax.loglog(nodes, sec * 1e3, style, marker="o", color=colour,
+                          label=f"{name} (n^{fitted_exponent(nodes, sec):.2f})")
+        ax.set_title(title)
+        ax.set_xlabel("graph nodes")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("median query time (ms)")
+    fig.suptitle("Routing queries on a road-like graph (median over random pairs; fitted exponent in the legend)",
+                 fontsize=10)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _warm_up() -> None:
+    """Compile the kernels on a tiny graph (compile time is not query time)."""
+    from geofire.routing.csr import CSRGraph
+    from geofire.routing.landmarks import build_landmarks
+    from geofire.routing.search import earliest_arrival, one_to_all, shortest_path
+
+    tiny = CSRGraph.from_arrays(np.array([0, 1]), np.array([1, 0]), np.ones(2), np.zeros(2), np.zeros(2))
+    lm = build_landmarks(tiny, tiny.length_m, 1)
+    shortest_path(tiny, 0, 1)
+    shortest_path(tiny, 0, 1, landmarks=lm)
+    earliest_arrival(tiny, tiny.length_m, 0, [1], closes=np.full(2, 9.0), landmarks=lm)
+    one_to_all(tiny, 0)
+
+
 def cases(quick: bool) -> list[dict]:
     import networkx as nx
 
@@ -87,9 +359,7 @@ def cases(quick: bool) -> list[dict]:
     n = side * side
     out: list[dict] = []
 
-    # warm up the JIT on a tiny graph (compile time is not query time)
-    tiny = CSRGraph.from_arrays(np.array([0, 1]), np.array([1, 0]), np.ones(2), np.zeros(2), np.zeros(2))
-    shortest_path(tiny, 0, 1)
+    _warm_up()
 
     t0 = time.perf_counter()
     csr = CSRGraph.from_arrays(u, v, length, x, y)
@@ -103,11 +373,8 @@ def cases(quick: bool) -> list[dict]:
     out.append({"name": "csr_build", "size": f"{n} nodes, {u.size} arcs", "geofire_s": build,
                 "baseline": "networkx.Graph build", "baseline_s": nx_build, "ratio": nx_build / build})
 
-    rng = np.random.default_rng(1)
-    comp = csr.component
-    main = np.bincount(comp).argmax()
-    cand = np.flatnonzero(comp == main)
-    pairs = [tuple(int(t) for t in rng.choice(cand, 2, replace=False)) for _ in range(n_pairs)]
+    cand = np.flatnonzero(csr.component == np.bincount(csr.component).argmax())
+    pairs = _random_pairs(csr, n_pairs)
 
     def h(a, b):
         return math.hypot(x[a] - x[b], y[a] - y[b]) * csr.chord_ratio
@@ -148,8 +415,7 @@ def cases(quick: bool) -> list[dict]:
     cx, cy = x.mean(), y.mean()
     mx = 0.5 * (x[csr.tails] + x[csr.heads])
     my = 0.5 * (y[csr.tails] + y[csr.heads])
-    closes = 1200.0 + np.hypot(mx - cx, my - cy) / 0.5
-    from geofire.routing.landmarks import build_landmarks
+    closes = _fire_closes(csr, x, y)
 
     t0 = time.perf_counter()
     lm = build_landmarks(csr, tt_slots, 8)
@@ -174,6 +440,11 @@ def cases(quick: bool) -> list[dict]:
                 "same_as_straight_line_only": agree})
     out.append({"name": "td_query_straight_line", "size": f"{n} nodes, {len(td_euclid)} queries",
                 "geofire_s": tde, "baseline": "target 100 ms", "baseline_s": 0.1, "ratio": 0.1 / tde})
+
+    # the strongest peers on the same arcs and lengths (their builds timed apart from queries)
+    peers = build_peers(u, v, length, n)
+    q = peer_queries(csr, peers, pairs, landmarks=lm_len)
+    out += _peer_rows(csr, build, peers, q, tdm, len(pairs))
 
     # unreachable: goal at the centre, fire burnt around it before departure
     centre = int(np.argmin(np.hypot(x - cx, y - cy)))
@@ -277,7 +548,16 @@ def _fire_front_case(quick: bool) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--scaling", action="store_true",
+                    help="query time vs graph size for geofire and the peers; writes the figure and stops")
+    ap.add_argument("--figure", type=Path,
+                    default=Path(__file__).resolve().parents[1] / "docs" / "img" / "benchmarks" / "routing.png")
     args = ap.parse_args()
+    if args.scaling:
+        _warm_up()
+        scaling([100, 173, 316, 548] + ([] if args.quick else [1000]), 8, args.figure)
+        print(f"wrote {args.figure}")
+        return
     rows = cases(args.quick)
     print(f"{'case':24s} {'size':42s} {'geofire':>10s} {'baseline':>30s} {'base s':>10s} {'ratio':>9s}")
     for r in rows:

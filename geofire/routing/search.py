@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 
+from geofire.errors import InputDataError
 from geofire.routing.csr import CSRGraph
 
-__all__ = ["PathResult", "earliest_arrival", "latest_departure_times", "shortest_path"]
+__all__ = ["PathResult", "earliest_arrival", "latest_departure_times", "one_to_all", "shortest_path"]
 
 _EMPTY_I = np.empty(0, dtype=np.int64)
 _EMPTY_F = np.empty(0, dtype=np.float64)
@@ -160,6 +161,68 @@ def shortest_path(csr: CSRGraph, source: int, target: int, *, weight: np.ndarray
     """Static shortest path (no fire); ``weight`` defaults to ``length_m``."""
     w = csr.length_m if weight is None else weight
     return earliest_arrival(csr, w, source, [target], heuristic=heuristic, landmarks=landmarks)
+
+
+def one_to_all(csr: CSRGraph, source: int, *, weight: np.ndarray | None = None, depart_s: float = 0.0,
+               closes: np.ndarray | None = None, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Cost (or earliest arrival) from one node to every node: a full Dijkstra search.
+
+    The same compiled kernel as :func:`earliest_arrival` with no goal and no horizon, so the
+    costs it gives a node are those a point-to-point query to that node returns.
+
+    Parameters
+    ----------
+    csr : CSRGraph
+        The graph.
+    source : int
+        Node position to start from.
+    weight : numpy.ndarray, optional
+        (m,) non-negative cost per slot (travel times, for a time-dependent search with
+        ``closes``); default ``csr.length_m``.
+    depart_s : float, optional
+        Cost (time) at the source.
+    closes : numpy.ndarray, optional
+        (m,) time each slot closes; a slot is used only if ``t_exit + margin <= closes[s]``.
+        None: no fire.
+    margin : float, optional
+        Safety margin before a slot closes, in the units of ``weight``.
+
+    Returns
+    -------
+    cost : numpy.ndarray
+        (n,) float64 cost at each node, ``inf`` where it cannot be reached.
+    pred_slot : numpy.ndarray
+        (n,) int64 slot by which each node is reached on a cheapest path (its tail is
+        ``csr.tails[slot]``), ``-1`` at the source and at unreached nodes.
+
+    Raises
+    ------
+    InputDataError
+        If ``source`` is not a node, or ``weight`` / ``closes`` do not have one value per
+        slot, or ``weight`` has a negative or missing value.
+    """
+    from geofire.routing.kernels import plain_search_ws
+
+    n, m = csr.n_nodes, csr.n_slots
+    if not 0 <= int(source) < n:
+        raise InputDataError(f"source node {source} is not a node of the graph (0..{n - 1})")
+    w = csr.length_m if weight is None else np.ascontiguousarray(weight, dtype=np.float64)
+    if w.shape != (m,):
+        raise InputDataError(f"weight has shape {w.shape}; the graph has {m} slots")
+    if weight is not None and not (w >= 0).all():
+        raise InputDataError("weight has negative or missing (NaN) values; Dijkstra needs costs >= 0")
+    cl = _EMPTY_F if closes is None else np.ascontiguousarray(closes, dtype=np.float64)
+    if closes is not None and cl.shape != (m,):
+        raise InputDataError(f"closes has shape {cl.shape}; the graph has {m} slots")
+    cost = np.full(n, np.inf)
+    pred = np.full(n, -1, dtype=np.int64)
+    # fresh arrays, not the per-graph workspace: the search touches every reachable node, and
+    # the caller keeps the labels
+    plain_search_ws(csr.indptr, csr.heads, w, cl, csr.x, csr.y, int(source), float(depart_s),
+                    np.zeros(n, dtype=np.bool_), _EMPTY_F, _EMPTY_F, 0.0, float(margin), math.inf, cost, pred,
+                    np.zeros(n, dtype=np.bool_), np.empty(n, dtype=np.int64), np.empty(m + 2),
+                    np.empty(m + 2, dtype=np.int64))
+    return cost, pred
 
 
 def latest_departure_times(csr: CSRGraph, tt: np.ndarray, targets: Any, *, closes: np.ndarray | None = None,
