@@ -31,7 +31,7 @@ from numba import njit
 
 from geofire.heap import heap_insert, heap_pop, heap_push, heap_reserve
 
-__all__ = ["td_search", "td_search_ws", "reset_ws", "latest_departure", "components", "twin_slots"]
+__all__ = ["td_search", "td_search_ws", "reset_ws", "latest_departure", "components", "twin_slots", "dijkstra_all"]
 
 INF = np.inf
 
@@ -476,3 +476,86 @@ def twin_slots(tails, heads, length, n):
                 break
             j += 1
     return out
+
+
+@njit(cache=True)
+def dijkstra_all(indptr, heads, tt, closes, source, depart, margin):
+    """Cost (earliest arrival) at every node from one source: a full Dijkstra search.
+
+    A one-to-all search keeps almost every node in its queue once, so it uses an *indexed*
+    4-ary heap with decrease-key (one entry per node, ``pos`` says where) instead of the lazy
+    heap of the point-to-point kernels, which holds one entry per improved label (up to one
+    per slot) and is slower here. ``closes`` as in :func:`td_search` (empty: no fire).
+
+    Returns
+    -------
+    time : (n,) float64, ``inf`` where unreachable.
+    pred_slot : (n,) int64, the slot each node is reached by, ``-1`` at the source and at
+        unreached nodes.
+    """
+    n = indptr.shape[0] - 1
+    fire = closes.shape[0] > 0
+    time = np.full(n, INF)
+    pred = np.full(n, -1, dtype=np.int64)
+    pos = np.full(n, -1, dtype=np.int64)  # heap position; -1 never queued, -2 settled
+    hk = np.empty(n, dtype=np.float64)
+    hv = np.empty(n, dtype=np.int64)
+    time[source] = depart
+    hk[0] = depart
+    hv[0] = source
+    pos[source] = 0
+    size = 1
+    while size > 0:
+        u = hv[0]
+        tu = hk[0]
+        pos[u] = -2
+        size -= 1
+        if size > 0:  # move the last entry down from the root
+            lk = hk[size]
+            lv = hv[size]
+            i = 0
+            while True:
+                c = 4 * i + 1
+                if c >= size:
+                    break
+                best = c
+                bk = hk[c]
+                for j in range(c + 1, min(c + 4, size)):
+                    if hk[j] < bk:
+                        bk = hk[j]
+                        best = j
+                if bk >= lk:
+                    break
+                hk[i] = bk
+                hv[i] = hv[best]
+                pos[hv[i]] = i
+                i = best
+            hk[i] = lk
+            hv[i] = lv
+            pos[lv] = i
+        for s in range(indptr[u], indptr[u + 1]):
+            v = heads[s]
+            pv = pos[v]
+            if pv == -2:
+                continue
+            te = tu + tt[s]
+            if te < time[v] and not (fire and te + margin > closes[s]):
+                time[v] = te
+                pred[v] = s
+                if pv == -1:  # a new entry at the bottom, else decrease its key where it is
+                    i = size
+                    size += 1
+                else:
+                    i = pv
+                while i > 0:
+                    p = (i - 1) >> 2
+                    if hk[p] <= te:
+                        break
+                    hk[i] = hk[p]
+                    hv[i] = hv[p]
+                    pos[hv[i]] = i
+                    i = p
+                hk[i] = te
+                hv[i] = v
+                pos[v] = i
+    return time, pred

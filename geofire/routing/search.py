@@ -167,8 +167,9 @@ def one_to_all(csr: CSRGraph, source: int, *, weight: np.ndarray | None = None, 
                closes: np.ndarray | None = None, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Cost (or earliest arrival) from one node to every node: a full Dijkstra search.
 
-    The same compiled kernel as :func:`earliest_arrival` with no goal and no horizon, so the
-    costs it gives a node are those a point-to-point query to that node returns.
+    Exact like :func:`earliest_arrival` (the same cost at every node, to rounding where two
+    paths tie); its own kernel, :func:`geofire.routing.kernels.dijkstra_all`, with an indexed
+    heap suited to settling the whole graph.
 
     Parameters
     ----------
@@ -201,7 +202,7 @@ def one_to_all(csr: CSRGraph, source: int, *, weight: np.ndarray | None = None, 
         If ``source`` is not a node, or ``weight`` / ``closes`` do not have one value per
         slot, or ``weight`` has a negative or missing value.
     """
-    from geofire.routing.kernels import plain_search_ws
+    from geofire.routing.kernels import dijkstra_all
 
     n, m = csr.n_nodes, csr.n_slots
     if not 0 <= int(source) < n:
@@ -214,15 +215,7 @@ def one_to_all(csr: CSRGraph, source: int, *, weight: np.ndarray | None = None, 
     cl = _EMPTY_F if closes is None else np.ascontiguousarray(closes, dtype=np.float64)
     if closes is not None and cl.shape != (m,):
         raise InputDataError(f"closes has shape {cl.shape}; the graph has {m} slots")
-    cost = np.full(n, np.inf)
-    pred = np.full(n, -1, dtype=np.int64)
-    # fresh arrays, not the per-graph workspace: the search touches every reachable node, and
-    # the caller keeps the labels
-    plain_search_ws(csr.indptr, csr.heads, w, cl, csr.x, csr.y, int(source), float(depart_s),
-                    np.zeros(n, dtype=np.bool_), _EMPTY_F, _EMPTY_F, 0.0, float(margin), math.inf, cost, pred,
-                    np.zeros(n, dtype=np.bool_), np.empty(n, dtype=np.int64), np.empty(m + 2),
-                    np.empty(m + 2, dtype=np.int64))
-    return cost, pred
+    return dijkstra_all(csr.indptr, csr.heads, w, cl, int(source), float(depart_s), float(margin))
 
 
 def latest_departure_times(csr: CSRGraph, tt: np.ndarray, targets: Any, *, closes: np.ndarray | None = None,
