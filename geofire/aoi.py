@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import shapely
@@ -13,7 +13,9 @@ from pyproj import CRS, Transformer
 from shapely.geometry.base import BaseGeometry
 
 from geofire.errors import ConfigError, CRSError, InputDataError
-from geofire.grid import GeoGrid
+
+if TYPE_CHECKING:  # geofire.grid imports rasterio (0.3 s), which a CRS pick does not need
+    from geofire.grid import GeoGrid
 
 __all__ = ["AOI", "load_aoi", "utm_crs_for", "to_crs"]
 
@@ -90,6 +92,8 @@ class AOI:
         ConfigError
             If the AOI plus margin has no area (a point or an axis-parallel line).
         """
+        from geofire.grid import GeoGrid
+
         minx, miny, maxx, maxy = self.bounds
         if not (maxx - minx + 2 * margin > 0 and maxy - miny + 2 * margin > 0):
             raise ConfigError(

@@ -50,13 +50,15 @@ Speeds: a parsed ``maxspeed`` tag when present, else ``default_speeds[highway]``
 from __future__ import annotations
 
 import bz2
+import contextlib
+import gc
 import logging
 import math
 import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -365,10 +367,10 @@ def read_road_lines(
     if df.crs is None:
         raise CRSError(f"{p}: the vector file has no CRS; set one (e.g. ogr2ogr -a_srs EPSG:4326)")
     n_in = len(df)
-    fields = _Fields(df)
-    highway, is_road = _road_classes(p, fields, highway_field)
+    highway, is_road = _road_classes(p, _Fields(df), highway_field)
     mask = np.array([r and h in keep for r, h in zip(is_road, highway, strict=True)], dtype=bool)
-    out = _road_frame(fields, highway)[mask]
+    # the tags of the kept features only (other_tags parsing is the costly part)
+    out = _road_frame(_Fields(df[mask]), [h for h, m in zip(highway, mask, strict=True) if m])
     out = out[~out.geometry.isna() & ~out.geometry.is_empty]
     out = out[out.geom_type.isin(["LineString", "MultiLineString"])]
     out = out.explode(index_parts=False, ignore_index=True)
@@ -382,8 +384,6 @@ def read_road_lines(
 
 def _read_vector_file(p: Path, osm: bool, layer: str | None) -> Any:
     """The file's features as a GeoDataFrame (OSM: the ``lines`` layer unless ``layer`` is given)."""
-    import contextlib
-
     import pyogrio
 
     with contextlib.ExitStack() as stack:
@@ -415,8 +415,15 @@ class _Fields:
         self.df = df
         self.n = len(df)
         self.cols = {c.lower(): c for c in df.columns}
-        self.tags: list[dict[str, str]] = ([_parse_hstore(t) for t in df["other_tags"]] if "other_tags" in df.columns
-                                           else [{} for _ in range(self.n)])
+        self._tags: list[dict[str, str]] | None = None
+
+    @property
+    def tags(self) -> list[dict[str, str]]:
+        """The parsed ``other_tags`` of every feature (parsed on first use)."""
+        if self._tags is None:
+            self._tags = ([_parse_hstore(t) for t in self.df["other_tags"]] if "other_tags" in self.df.columns
+                          else [{} for _ in range(self.n)])
+        return self._tags
 
     def col(self, name: str) -> Any:
         c = self.cols.get(name)
@@ -466,9 +473,9 @@ def _cems_classes(p: Path, info: list[str], is_road: list[bool]) -> list[str]:
 
 
 def _feature_ids(fields: _Fields) -> list[Any]:
-    """``osm_id`` as int (or str when not a number), else the row number."""
+    """``osm_id`` as int (or str when not a number), else the row number in the file."""
     if "osm_id" not in fields.cols:
-        return list(range(fields.n))
+        return [int(i) for i in fields.df.index]  # the reader's row numbers, kept by the row filter
     ids: list[Any] = []
     for v in fields.col("osm_id"):
         try:
@@ -577,6 +584,14 @@ def graph_from_vectors(
     CRSError
         As :func:`read_road_lines`.
     """
+    with _gc_paused():
+        return _graph_from_vectors(path, crs, highway_types, default_speeds, layer, highway_field, node_crossings,
+                                   precision_m, clip)
+
+
+def _graph_from_vectors(path: str | os.PathLike[str], crs: Any, highway_types: Iterable[str] | None,
+                        default_speeds: Mapping[str, float] | None, layer: str | None, highway_field: str | None,
+                        node_crossings: bool | None, precision_m: float, clip: Any) -> nx.MultiDiGraph:
     lines = read_road_lines(path, crs=crs, layer=layer, highway_types=highway_types,
                             highway_field=highway_field)
     if clip is not None and len(lines):
@@ -595,6 +610,21 @@ def graph_from_vectors(
 
 
 # ---- graph building ---------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """Pause Python's cyclic garbage collector while a graph is built: the build allocates
+    hundreds of thousands of small containers (attribute dicts, networkx adjacency), which
+    trigger full collections over everything built so far, a quarter to a third of the
+    build time on a country extract; nothing built here is garbage."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def _speed_table(default_speeds: Mapping[str, float] | None) -> dict[str, float]:
@@ -646,6 +676,12 @@ def graph_from_lines(
         raise InputDataError(f"precision_m must be > 0, got {precision_m}")
     if lines.crs is None or not lines.crs.is_projected:
         raise CRSError("graph_from_lines needs lines in a projected CRS (metres)")
+    with _gc_paused():
+        return _graph_from_lines(lines, default_speeds, node_crossings, precision_m)
+
+
+def _graph_from_lines(lines: Any, default_speeds: Mapping[str, float] | None, node_crossings: bool,
+                      precision_m: float) -> nx.MultiDiGraph:
     speeds = _speed_table(default_speeds)
     attrs = _line_attributes(lines)
     G = nx.MultiDiGraph(crs=lines.crs.to_string(), simplified=True)
@@ -658,9 +694,8 @@ def graph_from_lines(
     oneway = np.asarray(attrs["oneway"], dtype=np.int64)
     topo = _Topology.build(segs, seg_feat, precision_m, _attribute_groups(attrs), oneway)
     chains = topo.chains()  # (makes a node of one vertex of each closed loop without one)
-    _add_chains(G, topo, chains, attrs, speeds)
-    log.info("road graph: %d nodes, %d edges, %.1f km of road", G.number_of_nodes(),
-             G.number_of_edges(), total_length_km(G))
+    km = _add_chains(G, topo, chains, attrs, speeds)
+    log.info("road graph: %d nodes, %d edges, %.1f km of road", G.number_of_nodes(), G.number_of_edges(), km)
     return G
 
 
@@ -716,19 +751,27 @@ def _segments(geoms: Any, highway: list[str], precision_m: float) -> tuple[np.nd
     import shapely
 
     rank = {h: i for i, h in enumerate(_RANK)}
-    order = sorted(range(len(highway)), key=lambda i: rank.get(highway[i], len(_RANK)))
-    coords_list = []
-    seg_feat_list = []
-    for i in order:
-        c = shapely.get_coordinates(geoms[i])
-        if len(c) < 2:
-            continue
-        c = np.round(c / precision_m) * precision_m
-        coords_list.append(np.hstack([c[:-1], c[1:]]))
-        seg_feat_list.append(np.full(len(c) - 1, i, dtype=np.int64))
-    if not coords_list:
+    order = np.argsort(np.array([rank.get(h, len(_RANK)) for h in highway], dtype=np.int64), kind="stable")
+    c, line = shapely.get_coordinates(np.asarray(geoms, dtype=object)[order], return_index=True)
+    c = np.round(c / precision_m) * precision_m
+    same = line[:-1] == line[1:]  # consecutive vertices of one line make a segment
+    if not same.any():
         return None
-    return np.vstack(coords_list), np.concatenate(seg_feat_list)
+    return np.hstack([c[:-1][same], c[1:][same]]), order[line[:-1][same]].astype(np.int64)
+
+
+def _unique_rows(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(keys, axis=0, return_index=True, return_inverse=True)[1:]`` for two int64
+    columns, through one int64 key per row when the value ranges allow (same lexicographic
+    order, so the same ids; many times faster than sorting rows)."""
+    lo = keys.min(axis=0)
+    span = keys.max(axis=0) - lo + 1
+    if len(keys) and int(span[0]) * int(span[1]) < 2**62:
+        flat = (keys[:, 0] - lo[0]) * span[1] + (keys[:, 1] - lo[1])
+        _, first, inv = np.unique(flat, return_index=True, return_inverse=True)
+    else:
+        _, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    return first, inv.ravel()
 
 
 @dataclass
@@ -751,8 +794,7 @@ class _Topology:
         # vertex ids
         pts = np.vstack([segs[:, :2], segs[:, 2:]])
         keys = np.round(pts / precision_m).astype(np.int64)
-        _, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-        inv = inv.ravel()
+        first, inv = _unique_rows(keys)
         m = len(segs)
         a, b = inv[:m], inv[m:]
         vxy = pts[first]
@@ -760,7 +802,7 @@ class _Topology:
         a, b, seg_feat = a[ok], b[ok], seg_feat[ok]
         # dedupe identical undirected segments, first (most important) copy wins
         lo, hi = np.minimum(a, b), np.maximum(a, b)
-        _, keep_idx = np.unique(np.stack([lo, hi], axis=1), axis=0, return_index=True)
+        keep_idx, _ = _unique_rows(np.stack([lo, hi], axis=1))
         keep_idx = np.sort(keep_idx)
         a, b, seg_feat = a[keep_idx], b[keep_idx], seg_feat[keep_idx]
         nseg = len(a)
@@ -776,39 +818,44 @@ class _Topology:
     def chains(self) -> list[tuple[list[int], list[int]]]:
         """Every segment in exactly one chain ``(vertex list, segment list)`` from node to node;
         closed loops without any node get one of their vertices made a node."""
-        visited = np.zeros(len(self.a), dtype=bool)
+        # plain lists: the walk indexes one element at a time, far faster than numpy scalars
+        lists = (self.a.tolist(), self.b.tolist(), self.inc.tolist(), self.ptr.tolist())
+        is_node = self.is_node.tolist()
+        visited = [False] * len(self.a)
         chains: list[tuple[list[int], list[int]]] = []
+        ptr = lists[3]
         for nv_ in np.flatnonzero(self.is_node).tolist():
-            for k in range(int(self.ptr[nv_]), int(self.ptr[nv_ + 1])):
-                sk = int(self.inc[k])
+            for k in range(ptr[nv_], ptr[nv_ + 1]):
+                sk = lists[2][k]
                 if not visited[sk]:
-                    chains.append(self._walk(nv_, sk, visited))
-        for sk in range(len(self.a)):
+                    chains.append(_walk(nv_, sk, visited, is_node, *lists))
+        for sk in range(len(visited)):
             if not visited[sk]:
-                v0 = int(self.a[sk])
-                self.is_node[v0] = True
-                chains.append(self._walk(v0, sk, visited))
+                v0 = lists[0][sk]
+                self.is_node[v0] = is_node[v0] = True
+                chains.append(_walk(v0, sk, visited, is_node, *lists))
         return chains
 
-    def _walk(self, start_v: int, s: int, visited: np.ndarray) -> tuple[list[int], list[int]]:
-        """The chain leaving ``start_v`` along segment ``s``, up to the next node (or back)."""
-        a, b, inc, ptr, is_node = self.a, self.b, self.inc, self.ptr, self.is_node
-        vs = [start_v]
-        ss = []
-        v = start_v
-        while True:
-            visited[s] = True
-            ss.append(s)
-            w = b[s] if a[s] == v else a[s]
-            vs.append(int(w))
-            if is_node[w] or w == start_v:
-                break
-            i0 = ptr[w]
-            nxt = inc[i0] if inc[i0] != s else inc[i0 + 1]
-            if visited[nxt]:
-                break
-            v, s = int(w), int(nxt)
-        return vs, ss
+
+def _walk(start_v: int, s: int, visited: list[bool], is_node: list[bool], a: list[int], b: list[int],
+          inc: list[int], ptr: list[int]) -> tuple[list[int], list[int]]:
+    """The chain leaving ``start_v`` along segment ``s``, up to the next node (or back)."""
+    vs = [start_v]
+    ss = []
+    v = start_v
+    while True:
+        visited[s] = True
+        ss.append(s)
+        w = b[s] if a[s] == v else a[s]
+        vs.append(w)
+        if is_node[w] or w == start_v:
+            break
+        i0 = ptr[w]
+        nxt = inc[i0] if inc[i0] != s else inc[i0 + 1]
+        if visited[nxt]:
+            break
+        v, s = w, nxt
+    return vs, ss
 
 
 def _node_vertices(a: np.ndarray, b: np.ndarray, deg: np.ndarray, inc: np.ndarray, ptr: np.ndarray,
@@ -827,20 +874,30 @@ def _node_vertices(a: np.ndarray, b: np.ndarray, deg: np.ndarray, inc: np.ndarra
 
 
 def _add_chains(G: nx.MultiDiGraph, topo: _Topology, chains: list[tuple[list[int], list[int]]],
-                attrs: dict[str, list[Any]], speeds: dict[str, float]) -> None:
-    """The nodes and, per chain, one edge per direction a vehicle may drive."""
+                attrs: dict[str, list[Any]], speeds: dict[str, float]) -> float:
+    """The nodes and, per chain, one edge per direction a vehicle may drive; returns the km of
+    road (each chain once)."""
     import shapely
 
     node_vertices = np.flatnonzero(topo.is_node)
-    node_id = {int(v): i for i, v in enumerate(node_vertices)}
-    for v in node_vertices:
-        G.add_node(node_id[int(v)], x=float(topo.vxy[v, 0]), y=float(topo.vxy[v, 1]))
+    node_id = {v: i for i, v in enumerate(node_vertices.tolist())}
+    G.add_nodes_from((i, {"x": x, "y": y}) for i, (x, y) in enumerate(topo.vxy[node_vertices].tolist()))
     street_count = dict.fromkeys(node_id.values(), 0)
-    for vs, ss in chains:
-        f = int(topo.seg_feat[ss[0]])
-        line = shapely.linestrings(topo.vxy[vs])
-        base = _edge_attributes(attrs, f, [int(topo.seg_feat[s]) for s in ss], float(shapely.length(line)), speeds)
-        n_u, n_v = node_id[int(vs[0])], node_id[int(vs[-1])]
+    if not chains:
+        nx.set_node_attributes(G, street_count, "street_count")
+        return 0.0
+    # every chain's line at once (one shapely call instead of one per chain)
+    n_vert = np.fromiter((len(vs) for vs, _ in chains), dtype=np.int64, count=len(chains))
+    flat = np.fromiter((v for vs, _ in chains for v in vs), dtype=np.int64, count=int(n_vert.sum()))
+    lines = shapely.linestrings(topo.vxy[flat], indices=np.repeat(np.arange(len(chains)), n_vert))
+    lengths = shapely.length(lines).tolist()
+    seg_feat = topo.seg_feat.tolist()
+    seg_a = topo.a.tolist()
+    static: dict[int, dict[str, Any]] = {}
+    for (vs, ss), line, length in zip(chains, lines, lengths, strict=True):
+        f = seg_feat[ss[0]]
+        base = _edge_attributes(attrs, f, [seg_feat[s] for s in ss], length, speeds, static)
+        n_u, n_v = node_id[vs[0]], node_id[vs[-1]]
         street_count[n_u] += 1
         street_count[n_v] += 1
         ow = attrs["oneway"][f]
@@ -849,40 +906,55 @@ def _add_chains(G: nx.MultiDiGraph, topo: _Topology, chains: list[tuple[list[int
             G.add_edge(n_v, n_u, geometry=shapely.reverse(line), reversed=True, **base)
         # one-way: along the chain when its direction (that of its first segment's digitising)
         # agrees with the one-way direction
-        elif (ow == 1) == bool(topo.a[ss[0]] == vs[0]):
+        elif (ow == 1) == (seg_a[ss[0]] == vs[0]):
             G.add_edge(n_u, n_v, geometry=line, reversed=False, **base)
         else:
             G.add_edge(n_v, n_u, geometry=shapely.reverse(line), reversed=False, **base)
     nx.set_node_attributes(G, street_count, "street_count")
+    return float(sum(lengths)) / 1000.0
 
 
 def _edge_attributes(attrs: dict[str, list[Any]], f: int, feats: list[int], length: float,
-                     speeds: dict[str, float]) -> dict[str, Any]:
-    """The attributes of a chain's edges from its first line ``f`` (ids of all lines ``feats``)."""
-    fids = list(dict.fromkeys(attrs["osmid"][i] for i in feats))
-    ms = attrs["maxspeed_mps"][f]
-    hw = attrs["highway"][f]
-    speed = ms if not _missing(ms) else speeds.get(hw, speeds["default"])
-    base = {
+                     speeds: dict[str, float], static: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """The attributes of a chain's edges from its first line ``f`` (ids of all lines ``feats``);
+    ``static`` caches each line's attributes that do not depend on the chain."""
+    fixed = static.get(f)
+    if fixed is None:
+        ms = attrs["maxspeed_mps"][f]
+        hw = attrs["highway"][f]
+        speed = float(ms if not _missing(ms) else speeds.get(hw, speeds["default"]))
+        fixed = static[f] = {
+            "highway": hw,
+            "oneway": bool(attrs["oneway"][f] != 0),
+            "bridge": attrs["bridge"][f],
+            "tunnel": attrs["tunnel"][f],
+            "layer": attrs["layer"][f],
+            "speed_mps": speed,
+            **{f"access_{m}": bool(attrs[f"access_{m}"][f]) for m in MODES},
+            "oneway_bicycle": bool(attrs["oneway_bicycle"][f]),
+        }
+        if attrs["name"][f] is not None:
+            fixed["name"] = attrs["name"][f]
+        if isinstance(attrs["source"][f], str):
+            fixed["source"] = attrs["source"][f]
+    osmid = attrs["osmid"]
+    fids = list(dict.fromkeys(osmid[i] for i in feats))
+    speed = fixed["speed_mps"]
+    return {
         "osmid": fids[0] if len(fids) == 1 else fids,
-        "highway": hw,
-        "oneway": bool(attrs["oneway"][f] != 0),
+        "highway": fixed["highway"],
+        "oneway": fixed["oneway"],
         "length": length,
-        "bridge": attrs["bridge"][f],
-        "tunnel": attrs["tunnel"][f],
-        "layer": attrs["layer"][f],
-        "speed_mps": float(speed),
-        "travel_time_s": length / float(speed),
-        "speed_kph": float(speed) * 3.6,
-        "travel_time": length / float(speed),
-        **{f"access_{m}": bool(attrs[f"access_{m}"][f]) for m in MODES},
-        "oneway_bicycle": bool(attrs["oneway_bicycle"][f]),
+        "bridge": fixed["bridge"],
+        "tunnel": fixed["tunnel"],
+        "layer": fixed["layer"],
+        "speed_mps": speed,
+        "travel_time_s": length / speed,
+        "speed_kph": speed * 3.6,
+        "travel_time": length / speed,
+        **{k: fixed[k] for k in ("access_drive", "access_walk", "access_bicycle", "oneway_bicycle")},
+        **{k: fixed[k] for k in ("name", "source") if k in fixed},
     }
-    if attrs["name"][f] is not None:
-        base["name"] = attrs["name"][f]
-    if isinstance(attrs["source"][f], str):
-        base["source"] = attrs["source"][f]
-    return base
 
 
 def total_length_km(G: nx.MultiDiGraph) -> float:
