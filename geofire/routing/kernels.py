@@ -478,6 +478,47 @@ def twin_slots(tails, heads, length, n):
     return out
 
 
+@njit(cache=True, inline="always")
+def _place(hk, hv, pos, i, key, val):
+    """Write heap entry ``i`` and record where its node now sits."""
+    hk[i] = key
+    hv[i] = val
+    pos[val] = i
+
+
+@njit(cache=True, inline="always")
+def _sift_up4(hk, hv, pos, i, key, val):
+    """Put ``(key, val)`` at position ``i`` of the indexed 4-ary heap or above it."""
+    while i > 0:
+        p = (i - 1) >> 2
+        if hk[p] <= key:
+            break
+        _place(hk, hv, pos, i, hk[p], hv[p])
+        i = p
+    _place(hk, hv, pos, i, key, val)
+
+
+@njit(cache=True, inline="always")
+def _sift_down4(hk, hv, pos, size, key, val):
+    """Put ``(key, val)`` at the root of the indexed 4-ary heap ``[:size]`` or below it."""
+    i = 0
+    while True:
+        c = 4 * i + 1
+        if c >= size:
+            break
+        best = c
+        bk = hk[c]  # the smallest child's key, kept in a register
+        for j in range(c + 1, min(c + 4, size)):
+            if hk[j] < bk:
+                bk = hk[j]
+                best = j
+        if bk >= key:
+            break
+        _place(hk, hv, pos, i, bk, hv[best])
+        i = best
+    _place(hk, hv, pos, i, key, val)
+
+
 @njit(cache=True)
 def dijkstra_all(indptr, heads, tt, closes, source, depart, margin):
     """Cost (earliest arrival) at every node from one source: a full Dijkstra search.
@@ -501,38 +542,15 @@ def dijkstra_all(indptr, heads, tt, closes, source, depart, margin):
     hk = np.empty(n, dtype=np.float64)
     hv = np.empty(n, dtype=np.int64)
     time[source] = depart
-    hk[0] = depart
-    hv[0] = source
-    pos[source] = 0
+    _place(hk, hv, pos, 0, depart, source)
     size = 1
     while size > 0:
         u = hv[0]
         tu = hk[0]
         pos[u] = -2
         size -= 1
-        if size > 0:  # move the last entry down from the root
-            lk = hk[size]
-            lv = hv[size]
-            i = 0
-            while True:
-                c = 4 * i + 1
-                if c >= size:
-                    break
-                best = c
-                bk = hk[c]
-                for j in range(c + 1, min(c + 4, size)):
-                    if hk[j] < bk:
-                        bk = hk[j]
-                        best = j
-                if bk >= lk:
-                    break
-                hk[i] = bk
-                hv[i] = hv[best]
-                pos[hv[i]] = i
-                i = best
-            hk[i] = lk
-            hv[i] = lv
-            pos[lv] = i
+        if size > 0:
+            _sift_down4(hk, hv, pos, size, hk[size], hv[size])
         for s in range(indptr[u], indptr[u + 1]):
             v = heads[s]
             pv = pos[v]
@@ -543,19 +561,7 @@ def dijkstra_all(indptr, heads, tt, closes, source, depart, margin):
                 time[v] = te
                 pred[v] = s
                 if pv == -1:  # a new entry at the bottom, else decrease its key where it is
-                    i = size
+                    pv = size
                     size += 1
-                else:
-                    i = pv
-                while i > 0:
-                    p = (i - 1) >> 2
-                    if hk[p] <= te:
-                        break
-                    hk[i] = hk[p]
-                    hv[i] = hv[p]
-                    pos[hv[i]] = i
-                    i = p
-                hk[i] = te
-                hv[i] = v
-                pos[v] = i
+                _sift_up4(hk, hv, pos, pv, te, v)
     return time, pred
