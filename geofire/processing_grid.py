@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -177,7 +178,7 @@ def scene_bounds(extents: list[SceneExtent], crs: Any) -> tuple[float, float, fl
         boxes.append(b)
     if not boxes:
         return None
-    return (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes))
+    return _union(boxes)
 
 
 def clip_window(aoi_grid: GeoGrid, bounds: tuple[float, float, float, float], *, aoi_name: str = "aoi",
@@ -243,7 +244,8 @@ def _no_overlap(aoi_grid: GeoGrid, bounds: tuple[float, float, float, float], ao
 
 
 def processing_grid(aoi: AOI, resolution: float, margin: float = 0.0, *,
-                    scene: str | os.PathLike[str] | None = None, item_id: str | None = None) -> ProcessingGrid:
+                    scene: str | os.PathLike[str] | Sequence[str | os.PathLike[str]] | None = None,
+                    item_id: str | None = None) -> ProcessingGrid:
     """The processing grid of a run: the AOI grid, clipped to ``scene`` when one is given.
 
     Reads the headers of the scene's band files, never their pixels. A scene whose extent cannot
@@ -259,7 +261,8 @@ def processing_grid(aoi: AOI, resolution: float, margin: float = 0.0, *,
     margin
         Margin around the AOI bounds, metres.
     scene
-        The post-fire scene (``satellite.scene``), or None for the AOI grid.
+        The post-fire scene (``satellite.scene``: one scene, a list of tiles or a folder of
+        them, whose footprints' union clips the grid), or None for the AOI grid.
     item_id
         ``satellite.item_id``: the item of a STAC catalog.
 
@@ -278,20 +281,47 @@ def processing_grid(aoi: AOI, resolution: float, margin: float = 0.0, *,
     aoi_grid = aoi.grid(resolution, margin)
     if scene is None:
         return ProcessingGrid(aoi, aoi_grid)
+    from geofire.sentinel2.mosaic import scene_label, scene_tiles
+
+    tiles = scene_tiles(scene)
+    name = scene_label(scene)
+    boxes = []
+    for tile in tiles:  # a mosaic's footprint is the union of its tiles'
+        b = _tile_bounds(tile, aoi.crs, item_id)
+        if b is None:
+            return ProcessingGrid(aoi, aoi_grid)
+        boxes.append(b)
+    hits = [b for b in boxes if _overlaps(b, aoi_grid.bounds)] if len(boxes) > 1 else boxes
+    # a tile beside the AOI neither widens the grid nor stops the run (the satellite step drops it)
+    bounds = _union(hits or boxes)
+    window = clip_window(aoi_grid, bounds, aoi_name=aoi.name, scene=name)
+    if window is None:
+        return ProcessingGrid(aoi, aoi_grid)
+    return ProcessingGrid(aoi, aoi_grid, window, os.fspath(tiles[0]) if len(tiles) == 1 else name)
+
+
+def _tile_bounds(tile: Path, crs: Any, item_id: str | None) -> tuple[float, float, float, float] | None:
+    """A scene's bounds in ``crs``, None when unknown (a missing or damaged file: the satellite
+    step then says what is wrong with it) or not reprojectable."""
     from geofire.sentinel2.readers import scene_extents
 
     try:
-        bounds = scene_bounds(scene_extents(scene, item_id=item_id), aoi.crs)
+        bounds = scene_bounds(scene_extents(tile, item_id=item_id), crs)
     except (GeofireError, ValueError) as exc:
-        log.debug("the extent of %s is unknown (%s): the processing grid is the AOI grid", scene, exc)
-        return ProcessingGrid(aoi, aoi_grid)
+        log.debug("the extent of %s is unknown (%s): the processing grid is the AOI grid", tile, exc)
+        return None
     if bounds is None:
-        log.debug("the extent of %s does not reproject into %s: the processing grid is the AOI grid", scene,
-                  aoi.crs.to_string())
-        return ProcessingGrid(aoi, aoi_grid)
-    name = Path(os.fspath(scene)).name
-    window = clip_window(aoi_grid, bounds, aoi_name=aoi.name, scene=name)
-    return ProcessingGrid(aoi, aoi_grid, window, os.fspath(scene) if window is not None else None)
+        log.debug("the extent of %s does not reproject into %s: the processing grid is the AOI grid", tile,
+                  crs.to_string())
+    return bounds
+
+
+def _overlaps(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def _union(boxes: list[tuple[float, float, float, float]]) -> tuple[float, float, float, float]:
+    return (min(b[0] for b in boxes), min(b[1] for b in boxes), max(b[2] for b in boxes), max(b[3] for b in boxes))
 
 
 def workflow_grid(workflow: Any, aoi: AOI | None = None) -> ProcessingGrid:

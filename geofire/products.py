@@ -19,6 +19,8 @@ S2_MASKS: Final = "s2_masks"
 S2_STACK_PRE: Final = "s2_stack_pre"
 S2_MASKS_PRE: Final = "s2_masks_pre"
 PRE_FIRE_DATE: Final = "pre_fire_date"
+#: With a mosaic of several tiles as ``satellite.scene``: the tile each pixel came from.
+SCENE_TILE: Final = "scene_tile"
 
 # ---- fire_products step
 FIRE_VECTORS: Final = "fire_vectors"

@@ -24,13 +24,14 @@ from datetime import datetime, timedelta
 from pathlib import Path
 
 import numpy as np
+from rasterio.windows import Window
 
 from geofire.errors import InputDataError
 from geofire.grid import GeoGrid, open_raster
 from geofire.sentinel2.stack import MASK_CLEAR, MASK_NODATA, MASK_WATER, iter_blocks
 
 __all__ = ["PreFireCandidate", "find_pre_fire", "scenes_beside", "estimate_shift", "measure_alignment",
-           "composite_pre_fire", "MAX_SHIFT_PX", "DATE_UNKNOWN", "PreFireComposite"]
+           "composite_pre_fire", "MAX_SHIFT_PX", "DATE_UNKNOWN", "PreFireComposite", "BlockPick", "first_clear"]
 
 log = logging.getLogger(__name__)
 
@@ -229,6 +230,86 @@ def measure_alignment(pre_stack: Path, post_stack: Path) -> tuple[float, float, 
 
 
 @dataclass
+class BlockPick:
+    """What :func:`first_clear` chose for one block.
+
+    Attributes
+    ----------
+    values
+        (bands, rows, columns) float32 reflectance of the chosen source (NaN: none).
+    masks
+        uint8 mask codes of the chosen source (:data:`~geofire.sentinel2.stack.MASK_NODATA`: none).
+    source
+        int16 index of the source each pixel came from (-1: none).
+    counts
+        Pixels taken from each source.
+    """
+
+    values: np.ndarray
+    masks: np.ndarray
+    source: np.ndarray
+    counts: np.ndarray
+
+
+def first_clear(read: Callable[[int], tuple[np.ndarray, np.ndarray]], n: int, shape: tuple[int, int], n_bands: int,
+                *, names: Sequence[str] = (), obscured: Callable[[dict[str, np.ndarray]], np.ndarray] | None = None,
+                fallback: bool = False) -> BlockPick:
+    """Per pixel of one block, the first source in priority order that sees the ground clearly.
+
+    The per-pixel rule of the pre-fire composite (newest pass first) and of a mosaic of tiles
+    (:mod:`geofire.sentinel2.mosaic`): a source is read only while some pixel still lacks a clear view.
+
+    Parameters
+    ----------
+    read
+        ``read(k)`` -> (values ``(n_bands, rows, cols)`` float32 reflectance, NaN no data;
+        uint8 mask codes) of source ``k`` on the block; sources are tried ``0, 1, ...``.
+    n
+        Number of sources.
+    shape
+        (rows, columns) of the block.
+    n_bands
+        Bands per source.
+    names
+        Band names, for ``obscured``.
+    obscured
+        Given a source's bands (name -> reflectance), True where the ground is not seen although
+        the masks say clear (cloud, smoke or snow found from the spectra).
+    fallback
+        Where no source is clear, keep the first source that has data at all (with its cloud,
+        shadow or snow mask code) instead of leaving the pixel empty: what a post-fire mosaic
+        needs, since a cloud over the fire is still what the pass saw.
+
+    Returns
+    -------
+    BlockPick
+        The values, mask codes and source index chosen per pixel, and the count per source.
+    """
+    values = np.full((n_bands, *shape), np.nan, dtype="float32")
+    masks = np.full(shape, MASK_NODATA, dtype="uint8")
+    source = np.full(shape, -1, dtype="int16")
+    todo = np.ones(shape, dtype=bool)  # no clear view yet
+    have = np.zeros(shape, dtype=bool)  # some data (only tracked for the fallback)
+    for k in range(n):
+        if not todo.any():
+            break
+        vals, m = read(k)
+        data = np.isfinite(vals).all(axis=0) & (m != MASK_NODATA)
+        clear = todo & data & np.isin(m, _CLEAR)
+        if obscured is not None and clear.any():
+            clear &= ~obscured(dict(zip(names, vals, strict=True)))
+        take = clear | (~have & data & todo) if fallback else clear
+        values[:, take] = vals[:, take]
+        masks[take] = m[take]
+        source[take] = k
+        todo &= ~clear
+        if fallback:
+            have |= data
+    counts = np.bincount(source[source >= 0].ravel(), minlength=n).astype("int64")
+    return BlockPick(values, masks, source, counts)
+
+
+@dataclass
 class PreFireComposite:
     """What :func:`composite_pre_fire` made.
 
@@ -305,29 +386,19 @@ def composite_pre_fire(stacks: Sequence[tuple[Path, Path, datetime | None]], gri
                 BlockWriter(out_date, grid, count=1, dtype="uint32", nodata=0, overview_resampling="nearest",
                             descriptions=["date of the pre-fire observation (YYYYMMDD; 0 none, 1 unknown)"],
                             tags=tags) as dw:
+            codes = np.array([0, *dates], dtype="uint32")  # source -1 (none) -> 0
             for bi, (core, _, _) in enumerate(blocks):
-                shape = (int(core.height), int(core.width))
-                out = np.full((len(common), *shape), np.nan, dtype="float32")
-                mask = np.full(shape, MASK_NODATA, dtype="uint8")
-                when = np.zeros(shape, dtype="uint32")
-                todo = np.ones(shape, dtype=bool)
-                for k, ((ds, mds), bidx) in enumerate(zip(srcs, idx, strict=True)):
-                    if not todo.any():
-                        break
-                    vals = ds.read(bidx, window=core).astype("float32")
-                    m = mds.read(1, window=core)
-                    take = todo & np.isin(m, _CLEAR) & np.isfinite(vals).all(axis=0)
-                    if obscured is not None and take.any():
-                        take &= ~obscured(dict(zip(common, vals, strict=True)))
-                    out[:, take] = vals[:, take]
-                    mask[take] = m[take]
-                    when[take] = dates[k]
-                    filled[k] += int(take.sum())
-                    todo &= ~take
+                def read(k: int, core: Window = core) -> tuple[np.ndarray, np.ndarray]:
+                    ds, mds = srcs[k]
+                    return ds.read(idx[k], window=core).astype("float32"), mds.read(1, window=core)
+
+                pick = first_clear(read, len(srcs), (int(core.height), int(core.width)), len(common),
+                                   names=common, obscured=obscured)
+                filled += pick.counts
                 for b in range(len(common)):
-                    sw.write(out[b], core, band=b + 1)
-                mw.write(mask, core, band=1)
-                dw.write(when, core, band=1)
+                    sw.write(pick.values[b], core, band=b + 1)
+                mw.write(pick.masks, core, band=1)
+                dw.write(codes[pick.source + 1], core, band=1)
                 if progress and len(blocks) > 1:
                     progress(f"pre-fire composite block {bi + 1}/{len(blocks)}")
     finally:

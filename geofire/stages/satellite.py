@@ -112,6 +112,16 @@ def _as_list(v: Any) -> Any:
     return v if v is None or v == "auto" or isinstance(v, list) else [v]
 
 
+def _scene_kind(v: Any) -> str:
+    return "tiles" if isinstance(v, list) else "one"
+
+
+#: One scene, or the tiles of one pass (a list); the discriminator keeps a bad path's error to its branch
+SceneSpec = Annotated[
+    Annotated[InputPath, Tag("one")] | Annotated[list[InputPath], Tag("tiles"), Field(min_length=1)],
+    Discriminator(_scene_kind)]
+
+
 #: ``auto`` or a list of scenes; the discriminator keeps a bad path's error to the list branch
 PreFireSpec = Annotated[
     Annotated[Literal["auto"], Tag("auto")] | Annotated[list[InputPath], Tag("scenes")],
@@ -121,8 +131,10 @@ PreFireSpec = Annotated[
 class Config(Section):
     """The `satellite` section of a workflow."""
 
-    scene: InputPath = Field(description="Post-fire (or active-fire) Sentinel-2 scene: .SAFE folder or .zip, "
-                                         "folder of band GeoTIFFs/COGs, multi-band GeoTIFF/ENVI, or STAC item/catalog")
+    scene: SceneSpec = Field(description="Post-fire (or active-fire) Sentinel-2 scene: .SAFE folder or .zip, "
+                                         "folder of band GeoTIFFs/COGs, multi-band GeoTIFF/ENVI, or STAC item/catalog; "
+                                         "or the tiles of one pass, mosaicked onto the grid: a list of scenes, or a "
+                                         "folder holding them (sensed within 30 minutes of each other)")
     pre_fire: PreFireSpec | None = Field(
         None, description="Pre-fire view for change detection (dNBR, RdNBR, RBR, severity): a scene, a list of "
                           "scenes, or auto (the earlier scenes beside satellite.scene: its folder or STAC catalog); "
@@ -193,14 +205,24 @@ class Config(Section):
 def _scene_inputs(cfg: Config) -> list[Path]:
     """The files step ``satellite`` reads: the scene(s); with ``pre_fire: auto`` the scene's
     folder or catalog is listed again when the step runs."""
+    from geofire.sentinel2.mosaic import scene_tiles
+
+    # a folder of tiles is fingerprinted whole: a tile added to it must invalidate the cache
+    scene = [cfg.scene] if isinstance(cfg.scene, Path) else list(cfg.scene)
     pre = cfg.pre_fire
     if pre is None:
-        return [cfg.scene]
+        return scene
     if pre == "auto":  # a new earlier pass in the folder must invalidate the cached composite
         from geofire.sentinel2.prefire import scenes_beside
 
-        return [cfg.scene, *scenes_beside(cfg.scene)]
-    return [cfg.scene, *pre]
+        return [*scene, *(p for p in scenes_beside(pre_fire_anchor(cfg.scene)) if p not in scene_tiles(cfg.scene))]
+    return [*scene, *pre]
+
+
+def pre_fire_anchor(scene: Path | list[Path]) -> Path:
+    """The scene ``pre_fire: auto`` looks beside: the scene (a folder of tiles included), or the
+    first tile of a list."""
+    return scene if isinstance(scene, Path) else scene[0]
 
 
 def _fire_inputs(cfg: Config) -> list[Path]:
@@ -218,7 +240,8 @@ STAGE = Stage("satellite", Config, (
     Step("satellite", f"{_STEPS}:run_satellite", section="satellite", input_files=_scene_inputs,
          produces=(P.S2_STACK, P.S2_MASKS), satellite_dependent=True,
          # not made when every pre-fire scene is misaligned (said as a notice)
-         produces_when=dict.fromkeys(_PRE_FIRE, "satellite.pre_fire set"), may_produce=_PRE_FIRE,
+         produces_when={**dict.fromkeys(_PRE_FIRE, "satellite.pre_fire set"),
+                        P.SCENE_TILE: "satellite.scene lists several tiles"}, may_produce=(*_PRE_FIRE, P.SCENE_TILE),
          description="Sentinel-2 scene -> band stack + masks on the AOI grid"),
     Step("fire_products", f"{_STEPS}:run_fire_products", section="satellite", needs=(P.S2_STACK,),
          optional=(P.S2_MASKS, P.S2_STACK_PRE), input_files=_fire_inputs, satellite_dependent=True,

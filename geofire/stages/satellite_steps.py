@@ -15,6 +15,8 @@ from geofire.fire import guards, smoke
 from geofire.fire.products import FireParams, compute_fire_products, write_summary, write_vectors
 from geofire.fire.validation import score_against_reference
 from geofire.sentinel2.ingest import ingest
+from geofire.sentinel2.metadata import ProductInfo
+from geofire.sentinel2.mosaic import MosaicTile, mosaic_tiles, scene_label, scene_tiles
 from geofire.sentinel2.prefire import (
     MAX_SHIFT_PX,
     PreFireCandidate,
@@ -22,9 +24,9 @@ from geofire.sentinel2.prefire import (
     find_pre_fire,
     measure_alignment,
 )
-from geofire.sentinel2.readers import SceneSource, open_source
+from geofire.sentinel2.readers import SceneSource, open_source, scene_extents
 from geofire.stages.contract import StepContext
-from geofire.stages.satellite import Config
+from geofire.stages.satellite import Config, pre_fire_anchor
 
 __all__ = ["run_satellite", "run_fire_products", "fire_params"]
 
@@ -37,24 +39,56 @@ def _open(path: Path, cfg: Config) -> SceneSource:
 
 
 def run_satellite(ctx: StepContext[Config]) -> dict[str, Path]:
-    """Step ``satellite``: the scene (and the pre-fire composite) onto the run's grid (the AOI
-    grid, clipped to the scene: said as a notice)."""
+    """Step ``satellite``: the scene, or the mosaic of its tiles (and the pre-fire composite)
+    onto the run's grid (the AOI grid, clipped to the scene: said as a notice)."""
     cfg = ctx.config
     pgrid = ctx.processing_grid()
-    grid = pgrid.grid
     if pgrid.clipped:  # the AOI reaches beyond the scene: nothing is known out there
-        ctx.warn(str(pgrid.notice(Path(cfg.scene).name)), kind="partial")
-    src = _open(cfg.scene, cfg)
-    for note in src.notes:
-        ctx.warn(note, kind="input")
-    ctx.progress(f"reading {src.kind} scene {Path(cfg.scene).name} ({', '.join(src.band_names)})")
+        ctx.warn(str(pgrid.notice(scene_label(cfg.scene))), kind="partial")
+    tiles = scene_tiles(cfg.scene)
     stack, masks = ctx.path("work/s2_stack.tif"), ctx.path("work/s2_masks.tif")
-    ingest(src, grid, stack, masks, bands=cfg.bands, block=cfg.block_size, resampling=cfg.resampling,
-           progress=ctx.progress, extra_tags=_extra_tags(ctx))
     out = {P.S2_STACK: stack, P.S2_MASKS: masks}
+    if len(tiles) > 1:
+        info = _mosaic(ctx, tiles, out)
+    else:
+        src = _open(tiles[0], cfg)
+        for note in src.notes:
+            ctx.warn(note, kind="input")
+        ctx.progress(f"reading {src.kind} scene {tiles[0].name} ({', '.join(src.band_names)})")
+        ingest(src, pgrid.grid, stack, masks, bands=cfg.bands, block=cfg.block_size, resampling=cfg.resampling,
+               progress=ctx.progress, extra_tags=_extra_tags(ctx))
+        info = src.info
     if cfg.pre_fire is not None:
-        out.update(_pre_fire(ctx, stack, src.info.sensing_time))
+        out.update(_pre_fire(ctx, stack, info.sensing_time))
     return out
+
+
+def _mosaic(ctx: StepContext[Config], tiles: list[Path], out: dict[str, Path]) -> ProductInfo:
+    """The tiles of one pass mosaicked into ``s2_stack`` / ``s2_masks``, and ``scene_tile``
+    (added to ``out``); each tile's share of the grid said, a tile outside it said and left out."""
+    cfg = ctx.config
+    parts = []
+    for path in tiles:
+        src = _open(path, cfg)
+        for note in src.notes:
+            ctx.warn(note, kind="input")
+        parts.append(MosaicTile(path.name, src, scene_extents(path, item_id=cfg.item_id)))
+    ctx.progress(f"mosaicking {len(parts)} tiles: {', '.join(t.label for t in parts)}")
+    tile_raster = ctx.path("rasters/scene_tile.tif")
+    res = mosaic_tiles(parts, ctx.grid(), out[P.S2_STACK], out[P.S2_MASKS], tile_raster, bands=cfg.bands,
+                       block=cfg.block_size, resampling=cfg.resampling, progress=ctx.progress,
+                       extra_tags=_extra_tags(ctx))
+    for label in res.dropped:
+        ctx.warn(f"tile {label} of satellite.scene has no data on the processing grid (it lies beside the AOI): "
+                 "left out of the mosaic", kind="input")
+    when = f", sensed {res.info.sensing_time:%Y-%m-%d %H:%M} UTC" if res.info.sensing_time else ""
+    ctx.warn(f"satellite.scene is a mosaic of {len(res.covers)} tiles{when}: "
+             + "; ".join(f"{label} covers {c:.0%} of the grid ({res.taken[label]:.0%} taken from it)"
+                         for label, c in res.covers.items())
+             + (f"; {res.unfilled:.0%} of the grid has no data in any tile" if res.unfilled >= 0.005 else "")
+             + " (rasters/scene_tile.tif: the tile of each pixel)", kind="mosaic")
+    out[P.SCENE_TILE] = tile_raster
+    return res.info
 
 
 def _extra_tags(ctx: StepContext[Config]) -> dict[str, str]:
@@ -77,7 +111,10 @@ def _pre_fire(ctx: StepContext[Config], post_stack: Path, post_time: datetime | 
     cfg = ctx.config
     assert cfg.pre_fire is not None
     grid = ctx.grid()
-    cands = find_pre_fire(cfg.scene, cfg.pre_fire, post_time=post_time, max_age_days=cfg.pre_fire_max_age_days)
+    cands = find_pre_fire(pre_fire_anchor(cfg.scene), cfg.pre_fire, post_time=post_time,
+                          max_age_days=cfg.pre_fire_max_age_days)
+    tiles = {t.resolve() for t in scene_tiles(cfg.scene)}
+    cands = [c for c in cands if c.path.resolve() not in tiles or c.item_id is not None]  # not the pass itself
     if len(cands) > cfg.pre_fire_max_scenes:
         log.info("pre-fire: using the newest %d of %d candidates", cfg.pre_fire_max_scenes, len(cands))
         cands = cands[:cfg.pre_fire_max_scenes]

@@ -1,0 +1,226 @@
+"""Several tiles of one pass mosaicked into one scene, against the uncut scene they were cut from.
+
+The real BC active-fire subset (400 x 400 pixels at 20 m, UTM 10N, bands B09/B11/B12) is cut
+into two overlapping tiles; the eastern one is reprojected into the neighbouring UTM zone
+(9N), as the tiles of a pass straddling a zone boundary are delivered.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rasterio
+from rasterio.transform import Affine
+from rasterio.warp import Resampling, calculate_default_transform, reproject, transform_bounds
+
+from geofire.aoi import load_aoi
+from geofire.cli.main import main
+from geofire.errors import InputDataError
+from geofire.grid import GeoGrid
+from geofire.processing_grid import processing_grid
+from geofire.sentinel2.ingest import ingest
+from geofire.sentinel2.mosaic import MosaicTile, mosaic_tiles, one_pass_time, scene_tiles
+from geofire.sentinel2.readers import open_source, scene_extents
+
+BC = Path(__file__).parent / "data" / "sentinel2" / "bc-2023-05-14-active-fire" / "G90292_20230514.tif"
+BANDS = ("B09", "B11", "B12")
+#: tile A: columns [0, CUT_A) in the scene's own zone; tile B: columns [CUT_B, 400) in zone 9N
+CUT_A, CUT_B = 260, 200
+
+
+def _band_folder(folder: Path, data: np.ndarray, transform: Affine, crs: str) -> Path:
+    folder.mkdir(parents=True)
+    for name, band in zip(BANDS, data, strict=True):
+        with rasterio.open(folder / f"{name}.tif", "w", driver="GTiff", width=band.shape[1], height=band.shape[0],
+                           count=1, dtype="float32", crs=crs, transform=transform, nodata=0) as ds:
+            ds.write(band.astype("float32"), 1)
+    return folder
+
+
+def _scene_and_tiles(tmp: Path, date_b: str = "20230514", shift_b_m: float = 0.0) -> tuple[Path, Path, Path]:
+    """(whole scene, tile A, tile B) as band folders named with their sensing date."""
+    with rasterio.open(BC) as ds:
+        data, t, crs = ds.read(), ds.transform, ds.crs.to_string()
+    whole = _band_folder(tmp / "whole" / "S2_20230514_whole", data, t, crs)
+    a = _band_folder(tmp / "tiles" / "S2_20230514_A", data[:, :, :CUT_A], t, crs)
+    part = data[:, :, CUT_B:]
+    t_part = t * Affine.translation(CUT_B, 0)
+    h, w = part.shape[1:]
+    left, top = t_part.c, t_part.f
+    dst_t, dw, dh = calculate_default_transform(crs, "EPSG:32609", w, h, left, top - 20 * h, left + 20 * w, top,
+                                                resolution=20)
+    out = np.zeros((len(BANDS), dh, dw), dtype="float32")
+    reproject(part, out, src_transform=t_part, src_crs=crs, dst_transform=dst_t, dst_crs="EPSG:32609",
+              resampling=Resampling.bilinear, src_nodata=0, dst_nodata=0)
+    b = _band_folder(tmp / "tiles" / f"S2_{date_b}_B", out, dst_t * Affine.translation(shift_b_m / 20, 0),
+                     "EPSG:32609")
+    return whole, a, b
+
+
+def _read(path: Path) -> np.ndarray:
+    with rasterio.open(path) as ds:
+        return ds.read()
+
+
+def _tile(path: Path) -> MosaicTile:
+    return MosaicTile(path.name, open_source(path), scene_extents(path))
+
+
+def test_two_tiles_in_two_utm_zones_mosaic_to_the_uncut_scene(tmp_path):
+    whole, a, b = _scene_and_tiles(tmp_path)
+    grid = GeoGrid.from_file(str(whole / "B12.tif"))
+    ingest(open_source(whole), grid, tmp_path / "ref_stack.tif", tmp_path / "ref_masks.tif", block=128)
+    # tile B first in the list: tile A still wins where both have data, since it needs no reprojection
+    res = mosaic_tiles([_tile(b), _tile(a)], grid, tmp_path / "stack.tif", tmp_path / "masks.tif",
+                       tmp_path / "tile.tif", block=128)
+    ref, got = _read(tmp_path / "ref_stack.tif"), _read(tmp_path / "stack.tif")
+    tile = _read(tmp_path / "tile.tif")[0]
+    assert (tile[:, :CUT_A] == 2).all()  # tile A (listed second): exact copy, no resampling
+    np.testing.assert_array_equal(got[:, :, :CUT_A], ref[:, :, :CUT_A])
+    east = tile[:, CUT_A:] == 1  # tile B: warped into zone 9N and back
+    assert east.mean() > 0.99
+    rel = np.abs(got[:, :, CUT_A:][:, east] - ref[:, :, CUT_A:][:, east]) / ref[:, :, CUT_A:][:, east]
+    assert np.median(rel) < 0.02 and np.quantile(rel, 0.99) < 0.25  # two bilinear warps smooth the texture
+    assert res.taken == {"S2_20230514_A": pytest.approx(CUT_A / 400, abs=1e-3),
+                         "S2_20230514_B": pytest.approx(east.sum() / 160000, abs=1e-4)}
+    assert res.covers["S2_20230514_A"] == pytest.approx(CUT_A / 400, abs=1e-3)
+    assert res.covers["S2_20230514_B"] == pytest.approx((400 - CUT_B) / 400, abs=0.01)
+    assert res.unfilled < 0.01 and res.dropped == []
+    with rasterio.open(tmp_path / "stack.tif") as ds:
+        assert list(ds.descriptions) == list(BANDS)
+        assert ds.tags()["SENSING_TIME"] == "2023-05-14T00:00:00Z"
+        assert json.loads(ds.tags()["MOSAIC_TILES"]) == ["S2_20230514_A", "S2_20230514_B"]
+
+
+def test_a_clear_pixel_wins_over_a_cloudy_or_empty_one_and_a_cloud_is_kept_where_no_tile_is_clear(tmp_path):
+    grid = GeoGrid(20, 10, Affine(20, 0, 500000, 0, -20, 5000000), "EPSG:32610")
+    clear = np.full((3, 10, 20), 2000.0, "float32")
+    first = clear.copy()
+    first[:, :, 15:] = 0  # no data on the right
+    # the Sentinel Hub cloud test (B02 > 0.5) marks the cloud: add the blue bands to both tiles
+    blue = np.full((10, 20), 800.0, "float32")
+    blue_cloudy = blue.copy()
+    blue_cloudy[:, :5] = 6000.0  # tile 1 cloudy on the left
+    blue2 = blue.copy()
+    blue2[:, :2] = 6000.0  # tile 2 cloudy on the two leftmost columns
+    second = clear * 1.5
+    paths = []
+    for k, (vals, b2) in enumerate(((first, blue_cloudy), (second, blue2)), start=1):
+        f = tmp_path / f"S2_20230514_{k}"
+        f.mkdir()
+        for name, band in (("B02", b2), ("B03", blue), *zip(BANDS, vals, strict=True)):
+            with rasterio.open(f / f"{name}.tif", "w", driver="GTiff", width=20, height=10, count=1,
+                               dtype="float32", crs="EPSG:32610", transform=grid.transform, nodata=0) as ds:
+                ds.write(band, 1)
+        paths.append(f)
+    mosaic_tiles([_tile(p) for p in paths], grid, tmp_path / "s.tif", tmp_path / "m.tif", tmp_path / "t.tif")
+    tile, masks, b12 = _read(tmp_path / "t.tif")[0], _read(tmp_path / "m.tif")[0], _read(tmp_path / "s.tif")[-1]
+    assert (tile[:, 5:15] == 1).all()  # both clear: the first listed
+    assert (tile[:, 2:5] == 2).all() and (tile[:, 15:] == 2).all()  # tile 1 cloudy or empty there
+    assert (tile[:, :2] == 1).all() and (masks[:, :2] == 1).all()  # cloudy in both: the first, as cloud
+    np.testing.assert_allclose(b12[:, 2:5], 0.3)
+    np.testing.assert_allclose(b12[:, 5:15], 0.2)
+
+
+def test_tiles_of_different_passes_are_refused_with_what_to_do(tmp_path):
+    _, a, b = _scene_and_tiles(tmp_path, date_b="20230517")
+    grid = GeoGrid.from_file(str(a / "B12.tif"))
+    with pytest.raises(InputDataError, match=r"not one satellite pass.*3\.0 days.*satellite\.pre_fire.*separately"):
+        mosaic_tiles([_tile(a), _tile(b)], grid, tmp_path / "s.tif", tmp_path / "m.tif")
+    t0 = datetime(2023, 5, 14, 19, 3, tzinfo=UTC)
+    assert one_pass_time([("a", t0 + timedelta(seconds=5)), ("b", t0), ("c", None)]) == t0
+    with pytest.raises(InputDataError, match="within 30 minutes"):
+        one_pass_time([("a", t0), ("b", t0 + timedelta(minutes=31))])
+    assert not (tmp_path / "s.tif").exists()
+
+
+def test_the_grid_is_clipped_to_the_union_of_the_tiles_footprints(tmp_path):
+    whole, a, b = _scene_and_tiles(tmp_path)
+    far = _scene_and_tiles(tmp_path / "far", shift_b_m=200_000)[2]  # a tile beside the AOI
+    with rasterio.open(BC) as ds:
+        x0, y0, x1, y1 = ds.bounds
+    aoi_file = tmp_path / "aoi.geojson"
+    ring = [[x0 - 3000, y0 - 3000], [x1 + 3000, y0 - 3000], [x1 + 3000, y1 + 3000], [x0 - 3000, y1 + 3000],
+            [x0 - 3000, y0 - 3000]]
+    aoi_file.write_text(json.dumps({"type": "FeatureCollection",
+                                    "crs": {"type": "name", "properties": {"name": "EPSG:32610"}},
+                                    "features": [{"type": "Feature", "properties": {},
+                                                  "geometry": {"type": "Polygon", "coordinates": [ring]}}]}))
+    aoi = load_aoi(aoi_file, crs="EPSG:32610")
+    one = processing_grid(aoi, 20, scene=whole)
+    assert one.window == (150, 150, 400, 400)
+    # tile B's own extent (a square in zone 9N) is a tilted square in 10N: its corners widen the union
+    with rasterio.open(b / "B12.tif") as ds:
+        bx0, by0, bx1, by1 = transform_bounds(ds.crs, "EPSG:32610", *ds.bounds, densify_pts=21)
+    gx0, gy1 = x0 - 3000, y1 + 3000  # the AOI grid's corner (no margin, edges on multiples of 20 m)
+    c0, r0 = 150, math.floor((gy1 - by1) / 20)
+    c1, r1 = math.ceil((bx1 - gx0) / 20), math.ceil((gy1 - by0) / 20)
+    union = (c0, r0, c1 - c0, r1 - r0)
+    assert r0 < 150 and c1 > 550 and r1 > 550  # wider than the scene on three sides
+    assert processing_grid(aoi, 20, scene=[a, b]).window == union
+    assert processing_grid(aoi, 20, scene=[a, b, far]).window == union  # the far tile does not widen it
+    assert processing_grid(aoi, 20, scene=a.parent).window == union  # a folder of tiles
+    assert processing_grid(aoi, 20, scene=[a]).window == (150, 150, CUT_A, 400)
+    assert scene_tiles(a.parent) == [a, b] and scene_tiles(a) == [a]
+    # the far tile has no data on the grid: said and dropped
+    far_tile = MosaicTile("far", open_source(far), scene_extents(far))
+    res = mosaic_tiles([_tile(a), _tile(b), far_tile], one.grid, tmp_path / "s.tif", tmp_path / "m.tif")
+    assert res.dropped == ["far"] and set(res.covers) == {"S2_20230514_A", "S2_20230514_B"}
+
+
+def _workflow(tmp: Path, scene: str, name: str) -> Path:
+    wf = tmp / f"{name}.yaml"
+    wf.write_text(f"name: {name}\naoi: {Path(__file__).parents[1] / 'aoi' / 'bc-2023-05-14-active-fire.geojson'}\n"
+                  "crs: EPSG:32610\nreference_time: 2023-05-14T00:00:00Z\nresolution_m: 20\nmargin_m: 0\n"
+                  f"satellite:\n  scene: {scene}\n  dn_scale: 10000\n  dn_offset: 0\n  quicklooks: false\n"
+                  "  active_fire: {min_votes: 2, biome: boreal_forest, nir_band: B09}\n"
+                  "  burned_area: {method: nbr2}\n")
+    return wf
+
+
+def test_the_satellite_step_on_two_tiles_gives_the_fire_products_of_the_whole_scene(tmp_path):
+    from geofire.stages.satellite_steps import run_fire_products, run_satellite
+    from geofire.workflow.loader import load_workflow
+    from geofire.workflow.runner import make_context
+
+    whole, a, b = _scene_and_tiles(tmp_path)
+    runs, notices = {}, {}
+    for name, scene in (("whole", str(whole)), ("tiles", f"[{a}, {b}]"), ("folder", str(a.parent))):
+        run_dir = tmp_path / f"run_{name}"
+        ctx = make_context(load_workflow(_workflow(tmp_path, scene, name)), "satellite", run_dir=run_dir)
+        ctx.inputs.update(run_satellite(ctx))
+        ctx.inputs.update(run_fire_products(ctx))
+        runs[name], notices[name] = ctx.inputs, [n.message for n in ctx.notices]
+    said = [m for m in notices["tiles"] if "mosaic of 2 tiles" in m]
+    assert len(said) == 1 and "S2_20230514_A covers 65% of the grid (65% taken from it)" in said[0]
+    assert "S2_20230514_B covers 50% of the grid (35% taken from it)" in said[0]
+    fire = {k: _read(r["active_fire"])[0] for k, r in runs.items()}
+    burned = {k: _read(r["burned_area"])[0] for k, r in runs.items()}
+    assert fire["whole"].sum() > 40  # the real flaming front, on both sides of the seam
+    assert fire["whole"][:, :CUT_A].sum() > 10 and fire["whole"][:, CUT_A:].sum() > 10
+    np.testing.assert_array_equal(fire["tiles"], fire["folder"])
+    # where tile A gives the pixels (no resampling): the same fire and burned area, pixel for pixel
+    np.testing.assert_array_equal(fire["tiles"][:, :CUT_A], fire["whole"][:, :CUT_A])
+    np.testing.assert_array_equal(burned["tiles"][:, :CUT_A], burned["whole"][:, :CUT_A])
+    # east of the seam the reflectance was warped twice (into zone 9N and back): the same fire
+    # and scar up to edge pixels
+    f_w, f_t = fire["whole"] == 1, fire["tiles"] == 1
+    assert f_t.sum() == pytest.approx(f_w.sum(), rel=0.15) and (f_w & f_t).sum() / (f_w | f_t).sum() > 0.7
+    assert (burned["tiles"] == 1).sum() == pytest.approx((burned["whole"] == 1).sum(), rel=0.1)
+    with rasterio.open(runs["tiles"]["scene_tile"]) as ds:
+        tile = ds.read(1)
+    assert set(np.unique(tile)) <= {0, 1, 2} and (tile[:, :CUT_A] == 1).all() and (tile[:, CUT_A:] == 2).mean() > 0.99
+    assert "scene_tile" not in runs["whole"]
+    assert not list((tmp_path / "run_tiles" / "work").glob("mosaic_tile_*"))  # staging removed
+
+
+def test_a_list_of_tiles_of_different_passes_fails_the_run_with_what_to_do(tmp_path, capsys):
+    _, a, b = _scene_and_tiles(tmp_path, date_b="20230517")
+    assert main(["-q", "run", str(_workflow(tmp_path, f"[{a}, {b}]", "passes")), "--out", str(tmp_path / "o")]) == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "not one satellite pass" in err and "satellite.pre_fire" in err
