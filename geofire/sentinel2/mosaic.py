@@ -78,9 +78,9 @@ def scene_tiles(scene: ScenePaths) -> list[Path]:
         One path for a single scene; the listed or contained scenes (a folder's in name
         order, hidden entries left out) for a mosaic.
     """
-    if isinstance(scene, (list, tuple)):
+    if not isinstance(scene, (str, os.PathLike)):
         return [Path(os.fspath(s)) for s in scene]
-    p = Path(os.fspath(scene))  # type: ignore[arg-type]
+    p = Path(os.fspath(scene))
     return _folder_entries(p) if _is_tile_folder(p) else [p]
 
 

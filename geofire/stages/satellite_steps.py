@@ -67,12 +67,14 @@ def _mosaic(ctx: StepContext[Config], tiles: list[Path], out: dict[str, Path]) -
     """The tiles of one pass mosaicked into ``s2_stack`` / ``s2_masks``, and ``scene_tile``
     (added to ``out``); each tile's share of the grid said, a tile outside it said and left out."""
     cfg = ctx.config
+    names = [t.name for t in tiles]
     parts = []
     for path in tiles:
         src = _open(path, cfg)
         for note in src.notes:
             ctx.warn(note, kind="input")
-        parts.append(MosaicTile(path.name, src, scene_extents(path, item_id=cfg.item_id)))
+        label = path.name if names.count(path.name) == 1 else f"{path.parent.name}/{path.name}"  # told apart
+        parts.append(MosaicTile(label, src, scene_extents(path, item_id=cfg.item_id)))
     ctx.progress(f"mosaicking {len(parts)} tiles: {', '.join(t.label for t in parts)}")
     tile_raster = ctx.path("rasters/scene_tile.tif")
     res = mosaic_tiles(parts, ctx.grid(), out[P.S2_STACK], out[P.S2_MASKS], tile_raster, bands=cfg.bands,
