@@ -19,7 +19,7 @@ import logging
 import math
 import os
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Generator, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -209,24 +209,40 @@ def predict_array(
     return out
 
 
-def _run(reader: Callable[[int, int, int, int], np.ndarray], shape: tuple[int, int], predictor: Any,
-         sink: Callable[[int, np.ndarray], None], *, tile: int, overlap: int,
-         progress: Callable[[float], None] | None) -> None:
-    H, W = shape
+def _tiling(shape: tuple[int, int], tile: int, overlap: int) -> tuple[list[int], list[int], np.ndarray]:
+    """(strip start rows, tile start columns, blend weight) of an image of ``shape``."""
     if tile < 32 or tile % 32:
         raise ConfigError(f"tile must be a multiple of 32 and >= 32, got {tile}")
     if not (0 <= overlap < tile // 2 + 1):
         raise ConfigError(f"overlap must be between 0 and tile/2 ({tile // 2}), got {overlap}")
     stride = tile - overlap
-    wgt = blend_weights(tile, overlap)
-    rows0 = _starts(H, tile, stride)
-    cols0 = _starts(W, tile, stride)
+    return _starts(shape[0], tile, stride), _starts(shape[1], tile, stride), blend_weights(tile, overlap)
+
+
+def _predict_strip(predictor: Any, strip: np.ndarray, cols0: Sequence[int], tile: int) -> list[np.ndarray]:
+    """Predictions of the tiles of one strip (C, h, W), cropped to the image. The whole strip
+    is one call (batches of ``batch_size`` in column order), wherever it runs: a batch's
+    makeup changes a network's output in the last bits."""
+    W = strip.shape[2]
+    tiles = [_pad_tile(strip[:, :, c0:min(c0 + tile, W)], tile) for c0 in cols0]
+    preds = _predict_tiles(predictor, tiles)
+    h = strip.shape[1]
+    return [np.ascontiguousarray(p[:h, :min(c0 + tile, W) - c0]) for c0, p in zip(cols0, preds, strict=True)]
+
+
+def _blend(strips: Iterable[list[np.ndarray]], shape: tuple[int, int], rows0: Sequence[int], cols0: Sequence[int],
+           wgt: np.ndarray, sink: Callable[[int, np.ndarray], None],
+           progress: Callable[[float], None] | None) -> None:
+    """Blend the strips' tile predictions (one list per start row of ``rows0``, in order) into
+    a rolling buffer of one strip's height and hand every finished row band to ``sink``."""
+    H, W = shape
+    tile = wgt.shape[0]
     acc = np.zeros((tile, W), dtype=np.float32)
     wsum = np.zeros((tile, W), dtype=np.float32)
     buf_r0 = 0  # image row of acc[0]
     done = 0
     total = len(rows0) * len(cols0)
-    for si, r0 in enumerate(rows0):
+    for si, (r0, preds) in enumerate(zip(rows0, strips, strict=True)):
         # shift the rolling buffer so that it starts at r0; rows above are final
         if r0 > buf_r0:
             shift = r0 - buf_r0
@@ -235,21 +251,66 @@ def _run(reader: Callable[[int, int, int, int], np.ndarray], shape: tuple[int, i
             acc = np.concatenate([acc[shift:], np.zeros((shift, W), np.float32)])
             wsum = np.concatenate([wsum[shift:], np.zeros((shift, W), np.float32)])
             buf_r0 = r0
-        r1 = min(r0 + tile, H)
-        strip = reader(r0, r1, 0, W)
-        tiles = [_pad_tile(strip[:, :, c0:min(c0 + tile, W)], tile) for c0 in cols0]
-        preds = _predict_tiles(predictor, tiles)
         for c0, p in zip(cols0, preds, strict=True):
-            c1 = min(c0 + tile, W)
-            h, w = r1 - r0, c1 - c0
-            acc[:h, c0:c1] += p[:h, :w] * wgt[:h, :w]
-            wsum[:h, c0:c1] += wgt[:h, :w]
+            h, w = p.shape
+            acc[:h, c0:c0 + w] += p * wgt[:h, :w]
+            wsum[:h, c0:c0 + w] += wgt[:h, :w]
         done += len(cols0)
         if progress:
             progress(done / total)
         log.debug("strip %d/%d done", si + 1, len(rows0))
     n = H - buf_r0
     sink(buf_r0, acc[:n] / np.maximum(wsum[:n], 1e-12))
+
+
+def _run(reader: Callable[[int, int, int, int], np.ndarray], shape: tuple[int, int], predictor: Any,
+         sink: Callable[[int, np.ndarray], None], *, tile: int, overlap: int,
+         progress: Callable[[float], None] | None) -> None:
+    H, W = shape
+    rows0, cols0, wgt = _tiling(shape, tile, overlap)
+    strips = (_predict_strip(predictor, reader(r0, min(r0 + tile, H), 0, W), cols0, tile) for r0 in rows0)
+    _blend(strips, shape, rows0, cols0, wgt, sink, progress)
+
+
+# ---- fan-out: strips as Dask tasks -----------------------------------------------------------
+
+#: Predictors built in this (worker) process, by their pickled factory: one model load per worker.
+_WORKER_PREDICTORS: dict[bytes, Any] = {}
+
+
+def _worker_predictor(factory: Callable[[], Any]) -> Any:
+    import pickle
+    import sys
+
+    key = pickle.dumps(factory)
+    pred = _WORKER_PREDICTORS.get(key)
+    if pred is None:
+        pred = factory()
+        _WORKER_PREDICTORS.clear()  # one model per worker: a new factory replaces the old one
+        _WORKER_PREDICTORS[key] = pred
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() != 1:
+        # one core per worker: N workers x a thread pool over every core would oversubscribe
+        torch.set_num_threads(1)
+    return pred
+
+
+def _read_window(ds: Any, bands: Sequence[int], stretch: Sequence[tuple[float, float]] | None,
+                 r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
+    from rasterio.windows import Window
+
+    a = ds.read(list(bands), window=Window(c0, r0, c1 - c0, r1 - r0)).astype(np.float32)
+    return normalise_to_uint8_range(a, stretch)
+
+
+def _strip_task(job: dict[str, Any]) -> list[np.ndarray]:
+    """One strip, on a worker: read its window from the file, predict its tiles."""
+    from geofire.grid import open_raster
+
+    pred = _worker_predictor(job["factory"])
+    with open_raster(job["src"]) as ds:
+        strip = _read_window(ds, job["bands"], job["stretch"], job["r0"], job["r1"], 0, ds.width)
+    return _predict_strip(pred, strip, job["cols0"], job["tile"])
 
 
 def predict_raster(
@@ -264,6 +325,8 @@ def predict_raster(
     tile: int = 512,
     overlap: int = 64,
     progress: Callable[[float], None] | None = None,
+    fan_out: Any = None,
+    predictor_factory: Callable[[], Any] | None = None,
 ) -> tuple[Path, Path | None]:
     """Predict a road-probability GeoTIFF (COG, float32, NaN where the ortho has no data) on
     the ortho's own grid, and optionally a uint8 mask (1 road, 0 not, 255 no data) at
@@ -275,11 +338,24 @@ def predict_raster(
     normalisation the bundled model was trained with, which makes dark reflectance-scaled and
     bright display-ready orthos look alike), ``None`` (as is: data already 0..255) or explicit
     per-band (low, high).
+
+    ``fan_out``: where the strips (one row of tiles each) are predicted. ``None``: as Dask
+    tasks when a cluster is active (inside a Dask task, or a Dask client in this process; see
+    :mod:`geofire.parallel`) and ``predictor_factory`` is given, else here; a
+    ``distributed.Client``: on that cluster; ``False``: here. On the cluster every worker
+    reads its strip's window from ``src`` itself (the path must be visible to the workers)
+    and builds its predictor once with ``predictor_factory`` (a picklable callable without
+    arguments, e.g. a :func:`functools.partial` of
+    :func:`geofire.roads.checkpoints.load_predictor`), with one torch thread; this process
+    blends the strips in order and writes the rasters window by window, so the bytes written
+    are those of a serial run with one torch thread (a network's output changes in the last
+    bits with the thread count), and memory stays bounded as in a serial run.
     """
     import rasterio
     from rasterio.windows import Window
 
     from geofire.grid import GeoGrid, atomic_output, cog_copy, open_raster
+    from geofire.parallel import cluster_active, iter_tasks
 
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"threshold must be in (0, 1), got {threshold}")
@@ -304,9 +380,20 @@ def predict_raster(
         elif isinstance(stretch, str):
             raise ConfigError(f"stretch must be 'auto', None or per-band (low, high) pairs, got {stretch!r}")
 
-        def reader(r0: int, r1: int, c0: int, c1: int) -> np.ndarray:
-            a = ds.read(bands, window=Window(c0, r0, c1 - c0, r1 - r0)).astype(np.float32)
-            return normalise_to_uint8_range(a, stretch)
+        if fan_out not in (None, False) and predictor_factory is None:
+            raise ConfigError("fan_out needs predictor_factory: the workers build their own predictor")
+        distribute = predictor_factory is not None and cluster_active(fan_out)
+        rows0, cols0, wgt = _tiling(grid.shape, tile, overlap)
+        if distribute:
+            jobs = ({"factory": predictor_factory, "src": os.fspath(Path(src).resolve()), "bands": bands,
+                     "stretch": stretch, "r0": r0, "r1": min(r0 + tile, grid.height), "cols0": cols0,
+                     "tile": tile} for r0 in rows0)
+            strips: Generator[list[np.ndarray], None, None] = iter_tasks(_strip_task, jobs, client=fan_out,
+                                                           name="geofire-roads-strip")
+            log.info("%s: %d strips of %d tiles on the Dask cluster", Path(src).name, len(rows0), len(cols0))
+        else:
+            strips = (_predict_strip(predictor, _read_window(ds, bands, stretch, r0, min(r0 + tile, grid.height),
+                                                             0, grid.width), cols0, tile) for r0 in rows0)
 
         def valid(r0: int, n: int) -> np.ndarray:
             return ds.read_masks(bands[0], window=Window(0, r0, ds.width, n)) > 0
@@ -334,7 +421,8 @@ def predict_raster(
                         m = np.where(v, (rows >= threshold).astype(np.uint8), 255).astype(np.uint8)
                         mds.write(m, 1, window=Window(0, r0, grid.width, len(rows)))
 
-                _run(reader, grid.shape, predictor, sink, tile=tile, overlap=overlap, progress=progress)
+                with contextlib.closing(strips) as parts:  # closing cancels what a failure left pending
+                    _blend(parts, grid.shape, rows0, cols0, wgt, sink, progress)
                 pds.update_tags(THRESHOLD=str(threshold), SOURCE=str(src))
             with atomic_output(prob_dst) as tmp:
                 cog_copy(sp, tmp, is_float=True)

@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import os
@@ -79,6 +80,7 @@ def segment_ortho(
     threads: int | None = None,
     stretch: str = "auto",
     progress: Callable[[float], None] | None = None,
+    fan_out: Any = None,
 ) -> dict[str, Path]:
     """Segment roads in an ortho (``model``: ``"bundled"``, ``"classical"`` or a checkpoint
     path) and write probability, mask and (with a NIR band) NDVI rasters. ``stretch``:
@@ -119,6 +121,13 @@ def segment_ortho(
         ``"auto"`` or ``"none"``, see above.
     progress
         Callable given the fraction done (0-1).
+    fan_out
+        Where the image's strips of tiles are predicted: ``None`` as Dask tasks when a
+        cluster is active (inside a Dask task, e.g. ``geofire run --executor dask``, or a Dask
+        client in this process), else here; a ``distributed.Client``: on that cluster;
+        ``False``: here. Each worker reads its own windows of ``ortho`` and runs the model with
+        one torch thread; the bytes written equal a serial run's with ``threads=1``. See
+        :func:`geofire.roads.infer.predict_raster`.
 
     Returns
     -------
@@ -148,12 +157,16 @@ def segment_ortho(
         res = _metric_res(grid)
         order = [b["red"], b["green"], b["blue"]] + ([b["nir"]] if has_nir else [])
         pred: Any = ClassicalExtractor(res_m=res, nir_index=3 if has_nir else None)
+        factory: Any = functools.partial(ClassicalExtractor, res_m=res, nir_index=3 if has_nir else None)
         tile = max(tile, 1024)
         overlap = max(overlap, 128)
     else:
-        from geofire.roads.checkpoints import load_predictor
+        from geofire.roads.checkpoints import is_bundled, load_predictor
 
         pred = load_predictor(model, device=device, tta=tta, batch_size=batch_size, threads=threads)
+        # what a worker needs to build the same predictor (an absolute path: its cwd may differ)
+        factory = functools.partial(load_predictor, model if is_bundled(model) else os.fspath(Path(model).resolve()),
+                                    device=pred.device, tta=tta, batch_size=batch_size)
         n_in = pred.model.in_channels
         order = [b["red"], b["green"], b["blue"]]
         if n_in == 4:
@@ -165,7 +178,8 @@ def segment_ortho(
             raise InputDataError(f"the road model takes {n_in} bands; geofire feeds RGB (3) or RGB+NIR (4)")
     prob, mask = predict_raster(ortho, pred, probability_path, mask_path=mask_path, threshold=threshold,
                                 bands=order, tile=tile, overlap=overlap, progress=progress,
-                                stretch="auto" if stretch == "auto" else None)
+                                stretch="auto" if stretch == "auto" else None, fan_out=fan_out,
+                                predictor_factory=factory)
     out["road_probability"] = prob
     out["road_mask"] = mask  # type: ignore[assignment]
     if ndvi_path is not None and has_nir:

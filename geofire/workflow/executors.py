@@ -25,14 +25,18 @@ import os
 import socket
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 from geofire.errors import ConfigError, GeofireError, environment_error
 
-__all__ = ["RunSummary", "WorkerSettings", "run_many", "local_cluster", "apply_worker_settings", "map_tasks"]
+# fan-out inside one AOI: lives beside the core so that domain code can use it too
+from geofire.parallel import iter_tasks, map_tasks
+
+__all__ = ["RunSummary", "WorkerSettings", "run_many", "local_cluster", "apply_worker_settings", "map_tasks",
+           "iter_tasks"]
 
 log = logging.getLogger(__name__)
 
@@ -102,29 +106,6 @@ class RunSummary:
                     f"-> {self.run_dir}")
         first = (self.error or "").splitlines()[0] if self.error else "unknown error"
         return f"{who}: FAILED after {self.seconds:.1f} s: {first}"
-
-
-def map_tasks(func: Callable[[Any], Any], items: Sequence[Any], *, name: str = "geofire-part") -> list[Any]:
-    """``[func(x) for x in items]``, as Dask sub-tasks when called inside a Dask task.
-
-    For work *inside* one AOI (satellite tiles, UAV ortho tiles): a step calls it with a
-    module-level function taking and returning plain values (paths, window tuples). Inside an
-    AOI task on a Dask worker the sub-tasks go to the cluster (the AOI task leaves its worker
-    thread while it waits, so a 1-thread worker can run them); anywhere else -- the serial
-    executor, plain ``geofire run`` -- they run here, one after the other, with the same
-    results. Each sub-task should write its own file and return its path; the calling step is
-    then the one writer that merges them (never let sub-tasks write one GeoPackage).
-    """
-    items = list(items)
-    try:
-        from distributed import get_worker, worker_client
-
-        get_worker()
-    except (ImportError, ValueError):  # not inside a Dask task
-        return [func(x) for x in items]
-    with worker_client() as client:
-        futures = client.map(func, items, pure=False, key=[f"{name}-{i}-{time.time_ns()}" for i in range(len(items))])
-        return list(client.gather(futures))
 
 
 def _run_task(spec: dict[str, Any]) -> dict[str, Any]:
