@@ -6,15 +6,11 @@ runs a two-workflow batch; both write the same bytes as the serial run."""
 from __future__ import annotations
 
 import hashlib
-import json
 import os
-import shutil
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -36,72 +32,31 @@ RUN_RECORDS = {"manifest.json", "run.log", "catalog.json", "item.json", "validat
 # ---- the cluster: separate processes, always torn down ---------------------------------------
 
 
-def _dask_cli() -> str:
-    exe = shutil.which("dask", path=str(Path(sys.executable).parent)) or shutil.which("dask")
-    assert exe, "the `dask` command (distributed's CLI) is not installed next to this Python"
-    return exe
-
-
-def _stop(procs: list[subprocess.Popen]) -> None:
-    """SIGTERM each process group (a worker's nanny and its worker process), SIGKILL what is
-    still alive after 15 s; workers first, then the scheduler."""
-    for p in reversed(procs):
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGTERM)
-    for p in reversed(procs):
-        try:
-            p.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait(timeout=15)
-
-
-def _wait_for_file(path: Path, proc: subprocess.Popen, log: Path, timeout: float = 60) -> dict:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        assert proc.poll() is None, f"dask scheduler exited early:\n{log.read_text()[-3000:]}"
-        try:
-            return json.loads(path.read_text())
-        except (FileNotFoundError, json.JSONDecodeError):  # not written yet, or half written
-            time.sleep(0.2)
-    raise AssertionError(f"no scheduler file after {timeout} s:\n{log.read_text()[-3000:]}")
-
-
 @pytest.fixture(scope="module")
 def cluster(tmp_path_factory):
     from distributed import Client
 
-    root = tmp_path_factory.mktemp("cluster")
-    sched_file = root / "scheduler.json"
+    from geofire.testing.dask_cluster import dask_cluster
+
     # what `local_cluster` gives its workers: one thread each for torch/OpenMP, numba and GDAL
-    env = {**os.environ, **WorkerSettings().env()}
-    dask = _dask_cli()
-    procs: list[subprocess.Popen] = []
-    logs = []
+    with dask_cluster(tmp_path_factory.mktemp("cluster"), 2, env=WorkerSettings().env()) as c:
+        with Client(c.address, timeout=30) as client:
+            c.worker_pids = set(client.run(os.getpid).values())
+        yield c
+    assert all(p.poll() is not None for p in c.processes)  # torn down, the workers' own processes too
+    end = time.monotonic() + 10
+    while {pid for pid in c.worker_pids if _running(pid)} and time.monotonic() < end:
+        time.sleep(0.2)
+    assert not {pid for pid in c.worker_pids if _running(pid)}
 
-    def start(args: list[str], name: str) -> subprocess.Popen:
-        log = root / f"{name}.log"
-        logs.append(log)
-        with open(log, "wb") as fh:
-            p = subprocess.Popen([dask, *args], stdout=fh, stderr=subprocess.STDOUT, cwd=root, env=env,
-                                 start_new_session=True)  # its own process group: killpg reaches its children
-        procs.append(p)
-        return p
 
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a live process (a zombie waiting to be reaped is not)."""
     try:
-        sched = start(["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                       "--scheduler-file", str(sched_file)], "scheduler")
-        address = _wait_for_file(sched_file, sched, logs[0])["address"]
-        for i in range(2):
-            start(["worker", "--scheduler-file", str(sched_file), "--nworkers", "1", "--nthreads", "1",
-                   "--host", "127.0.0.1", "--no-dashboard", "--local-directory", str(root / f"w{i}")], f"worker{i}")
-        with Client(address, timeout=30) as client:
-            client.wait_for_workers(2, timeout=90)
-            pids = set(client.run(os.getpid).values())
-        yield SimpleNamespace(address=address, worker_pids=pids, logs=logs)
-    finally:
-        _stop(procs)
-    assert all(p.poll() is not None for p in procs)
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
 @pytest.fixture
