@@ -299,8 +299,8 @@ def first_clear(read: Callable[[int], tuple[np.ndarray, np.ndarray]], n: int, sh
         if obscured is not None and clear.any():
             clear &= ~obscured(dict(zip(names, vals, strict=True)))
         take = clear | (~have & data & todo) if fallback else clear
-        values[:, take] = vals[:, take]
-        masks[take] = m[take]
+        np.copyto(values, vals, where=take)  # a broadcast mask: far cheaper than boolean indexing
+        np.copyto(masks, m, where=take)
         source[take] = k
         todo &= ~clear
         if fallback:
