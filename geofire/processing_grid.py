@@ -6,7 +6,9 @@ grid of the run is the part of it the post-fire scene covers: the extents of the
 files, read from their headers (:func:`geofire.sentinel2.readers.scene_extents`), reprojected
 into the processing CRS along densified edges and snapped *outwards* onto the AOI grid's pixel
 lattice, so the clipped grid is an exact sub-window of the AOI grid (same pixel edges, same
-resolution). A scene that covers the whole AOI grid leaves it as it is.
+resolution). A scene that covers the whole AOI grid leaves it as it is. For a mosaic (several
+tiles of one pass, :mod:`geofire.sentinel2.mosaic`) the footprint is the union of the tiles'
+that overlap the AOI grid.
 
 :func:`workflow_grid` decides it once per run (the runner, ``geofire validate`` and the resource
 guard call it); the runner hands the window to every step in

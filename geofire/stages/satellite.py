@@ -5,7 +5,10 @@ Steps (in order):
 * ``satellite`` -- read the scene (``.SAFE``/``.zip``/COG folder/GeoTIFF/ENVI/STAC) onto the
   AOI grid at ``resolution_m``: ``s2_stack`` (``work/s2_stack.tif``) and ``s2_masks``
   (``work/s2_masks.tif``); with ``pre_fire`` also the per-pixel pre-fire composite
-  ``s2_stack_pre``/``s2_masks_pre`` and its dates ``pre_fire_date`` (``rasters/pre_fire_date.tif``).
+  ``s2_stack_pre``/``s2_masks_pre`` and its dates ``pre_fire_date`` (``rasters/pre_fire_date.tif``);
+  with several tiles of one pass as ``scene`` (a list, or a folder of them) the tiles are
+  mosaicked (:mod:`geofire.sentinel2.mosaic`) and ``scene_tile`` (``rasters/scene_tile.tif``)
+  records the tile of each pixel.
 * ``fire_products`` -- indices, active fire, burned area, smoke + plume, fire source,
   polygons: ``fire_vectors`` (``work/fire.gpkg``), ``fire_summary``
   (``work/fire_summary.json``) and one COG per product in ``rasters/`` (logical name = stem),
