@@ -224,3 +224,20 @@ def test_a_list_of_tiles_of_different_passes_fails_the_run_with_what_to_do(tmp_p
     assert main(["-q", "run", str(_workflow(tmp_path, f"[{a}, {b}]", "passes")), "--out", str(tmp_path / "o")]) == 2
     err = " ".join(capsys.readouterr().err.split())
     assert "not one satellite pass" in err and "satellite.pre_fire" in err
+
+
+def test_the_resource_guard_counts_the_staged_tiles(tmp_path, monkeypatch):
+    import shutil
+
+    from test_resources import Usage, _wf
+
+    from geofire.workflow.resources import check_resources
+
+    tiles = [tmp_path / "a.tif", tmp_path / "b.tif"]
+    for t in tiles:
+        t.write_bytes(b"")
+    wf = _wf(tmp_path, resolution_m=10.0, satellite={"scene": [str(t) for t in tiles]})
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: Usage(1, 0, 10**9))
+    (msg,) = check_resources(wf, out_root=tmp_path)
+    # the mosaic + 2 staged tiles: 3 x 50 M pixels x (13 bands x 4 + 1) bytes = 7.95 GB
+    assert "7.95 GB" in msg and "plus 2 mosaic tiles at most" in msg

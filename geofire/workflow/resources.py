@@ -188,9 +188,14 @@ def check_resources(workflow: Any, *, out_root: str | os.PathLike[str] | None = 
         n_pre = 0 if pre is None else len(pre) if isinstance(pre, list) else \
             int(getattr(sat, "pre_fire_max_scenes", 4)) if pre == "auto" else 1
         scenes = 1 + (n_pre + 1 if n_pre else 0)
+        from geofire.sentinel2.mosaic import scene_tiles
+
+        n_tiles = len(scene_tiles(sat.scene))
+        n_tiles = n_tiles if n_tiles > 1 else 0  # a mosaic stages each tile (at most the whole grid) first
         staging.append((f"satellite stack ({cols} x {rows} pixels x {bands} bands x 4 bytes + masks"
-                        f"{f', {scenes} times with the pre-fire scenes and their composite' if n_pre else ''})",
-                        scenes * pixels * (bands * 4 + 1)))
+                        f"{f', {scenes} times with the pre-fire scenes and their composite' if n_pre else ''}"
+                        f"{f', plus {n_tiles} mosaic tiles at most' if n_tiles else ''})",
+                        (scenes + n_tiles) * pixels * (bands * 4 + 1)))
     roads = getattr(workflow, "roads", None)
     if roads is not None and getattr(roads, "ortho", None) is not None:
         try:
