@@ -241,3 +241,35 @@ def test_the_resource_guard_counts_the_staged_tiles(tmp_path, monkeypatch):
     (msg,) = check_resources(wf, out_root=tmp_path)
     # the mosaic + 2 staged tiles: 3 x 50 M pixels x (13 bands x 4 + 1) bytes = 7.95 GB
     assert "7.95 GB" in msg and "plus 2 mosaic tiles at most" in msg
+
+
+def test_a_tile_given_as_a_stac_item_mosaics_like_its_band_folder(tmp_path):
+    _, a, b = _scene_and_tiles(tmp_path)
+    item = tmp_path / "tiles" / "S2_B.json"
+    item.write_text(json.dumps({
+        "type": "Feature", "stac_version": "1.0.0", "id": "S2_B", "geometry": None,
+        "properties": {"datetime": "2023-05-14T00:00:00Z"}, "links": [],
+        "assets": {n: {"href": f"./{b.name}/{n}.tif", "type": "image/tiff"} for n in BANDS}}))
+    grid = GeoGrid.from_file(str(BC))
+    for name, tile_b in (("folder", b), ("item", item)):
+        mosaic_tiles([_tile(a), _tile(tile_b)], grid, tmp_path / f"{name}.tif", tmp_path / f"{name}_m.tif")
+    np.testing.assert_array_equal(_read(tmp_path / "item.tif"), _read(tmp_path / "folder.tif"))
+    assert scene_tiles(a.parent) == [a, b, item]
+
+
+def test_pre_fire_auto_with_a_mosaic_takes_the_older_pass_beside_the_first_tile(tmp_path):
+    from geofire.stages.satellite_steps import run_satellite
+    from geofire.workflow.loader import load_workflow
+    from geofire.workflow.runner import make_context
+
+    whole, a, b = _scene_and_tiles(tmp_path)
+    older = a.parent / "S2_20230510_older"
+    whole.rename(older)  # an earlier pass of the whole place, beside the tiles
+    wf = _workflow(tmp_path, f"[{a}, {b}]", "prepost").read_text() + "  pre_fire: auto\n"
+    (tmp_path / "prepost.yaml").write_text(wf)
+    ctx = make_context(load_workflow(tmp_path / "prepost.yaml"), "satellite", run_dir=tmp_path / "run")
+    out = run_satellite(ctx)
+    with rasterio.open(out["pre_fire_date"]) as ds:
+        dates = np.unique(ds.read(1))
+    assert dates.tolist() == [20230510]  # the tiles themselves are the post-fire pass, not its reference
+    assert "scene_tile" in out
