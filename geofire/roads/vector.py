@@ -389,6 +389,7 @@ def _read_vector_file(p: Path, osm: bool, layer: str | None) -> Any:
     with contextlib.ExitStack() as stack:
         if osm:
             src = _open_osm(p, stack)
+            stack.enter_context(_osm_temp_size(p))
         elif p.name.lower().endswith(".gz"):
             src = "/vsigzip/" + str(p.resolve())
         else:
@@ -402,6 +403,27 @@ def _read_vector_file(p: Path, osm: bool, layer: str | None) -> Any:
                 f"{p}: cannot read road vectors ({exc}). Supported: OSM .osm.pbf/.osm(.gz/.bz2), "
                 "GeoJSON, GeoPackage, Shapefile with LineString features."
             ) from exc
+
+
+@contextlib.contextmanager
+def _osm_temp_size(p: Path) -> Iterator[None]:
+    """GDAL's OSM driver keeps its node and way index in an in-memory file of
+    ``OSM_MAX_TMPFILE_SIZE`` MB (default 100) that it allocates up front, which costs a small
+    extract more time (~0.2 s) and memory (~100 MB) than reading it; size it to 20 times the
+    file (the index of an extract is a few times its size; beyond the size GDAL goes on on
+    disk), never above the default. A value the user set is kept."""
+    import pyogrio
+
+    key = "OSM_MAX_TMPFILE_SIZE"
+    if pyogrio.get_gdal_config_option(key) is not None or os.environ.get(key):
+        yield
+        return
+    size_mb = min(100, 1 + math.ceil(20 * p.stat().st_size / 2**20))
+    pyogrio.set_gdal_config_options({key: str(size_mb)})
+    try:
+        yield
+    finally:
+        pyogrio.set_gdal_config_options({key: None})
 
 
 def _missing(v: Any) -> bool:
