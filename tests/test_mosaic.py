@@ -273,3 +273,40 @@ def test_pre_fire_auto_with_a_mosaic_takes_the_older_pass_beside_the_first_tile(
         dates = np.unique(ds.read(1))
     assert dates.tolist() == [20230510]  # the tiles themselves are the post-fire pass, not its reference
     assert "scene_tile" in out
+
+
+def test_two_safe_tiles_of_one_datatake_a_cloud_in_one_scl_is_filled_from_the_other(tmp_path):
+    """Two L2A .SAFE tiles (synthetic, written in the ESA layout) overlapping by 48 columns: the
+    first tile's SCL says cloud over part of the overlap, the second sees the ground there."""
+    from geofire.synth.safe import reflectance_to_dn, write_safe
+    from geofire.testing.sentinel2 import scl_native, synthetic_scene, to_native
+
+    cloud = (slice(60, 120), slice(108, 138))
+    cloudy = synthetic_scene((240, 240), fire=[(slice(20, 30), slice(20, 30))], cloud=[cloud], seed=1)
+    clear = synthetic_scene((240, 240), fire=[(slice(20, 30), slice(20, 30))], seed=1)
+    t0 = datetime(2022, 8, 24, 3, 35, 41, tzinfo=UTC)
+    crs, t10 = "EPSG:32648", Affine(10, 0, 600000, 0, -10, 3300000)
+
+    def safe(scene, cols: slice, tile: str, dt: float) -> Path:
+        bands = {b: a[:, cols] for b, a in scene.bands.items()}
+        dn = {b: reflectance_to_dn(a, "05.10") for b, a in to_native(bands).items()}
+        return write_safe(tmp_path / tile, level="L2A", baseline="05.10", sensing_time=t0 + timedelta(seconds=dt),
+                          bands=dn, crs=crs, transform_10m=t10 * Affine.translation(cols.start, 0), tile=tile,
+                          scl=scl_native(scene.scl[:, cols]))
+
+    first, second = safe(cloudy, slice(0, 144), "T48RXU", 0), safe(clear, slice(96, 240), "T48RYU", 4)
+    whole = safe(clear, slice(0, 240), "T48RZU", 0)
+    grid = GeoGrid(240, 240, t10, crs)
+    bands = ["B04", "B08", "B11", "B12"]
+    ingest(open_source(whole), grid, tmp_path / "ref.tif", tmp_path / "ref_m.tif", bands=bands)
+    res = mosaic_tiles([_tile(first), _tile(second)], grid, tmp_path / "s.tif", tmp_path / "m.tif",
+                       tmp_path / "t.tif", bands=bands)
+    tile, masks = _read(tmp_path / "t.tif")[0], _read(tmp_path / "m.tif")[0]
+    got, ref = _read(tmp_path / "s.tif"), _read(tmp_path / "ref.tif")
+    inner = (slice(62, 118), slice(110, 136))  # the cloud, off its 20 m SCL pixels' edge
+    assert (tile[inner] == 2).all() and (masks[inner] == 0).all()  # clear from the second tile
+    np.testing.assert_array_equal(got[(slice(None), *inner)], ref[(slice(None), *inner)])
+    assert (tile[:, :96] == 1).all() and (tile[:, 150:] == 2).all()
+    np.testing.assert_array_equal(got[:2, :, :90], ref[:2, :, :90])  # the 10 m bands of the first tile
+    assert res.info.tile == "T48RXU+T48RYU" and res.info.sensing_time == t0
+    assert res.covers == {first.name: 0.6, second.name: 0.6}
