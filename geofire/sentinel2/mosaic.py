@@ -394,7 +394,7 @@ def mosaic_tiles(tiles: Sequence[MosaicTile], grid: GeoGrid, out_stack: Path, ou
                 "inside their footprints (and is the AOI in the right CRS)?")
         opened = [(k, open_raster(st), open_raster(ms), w) for k, st, ms, w in staged]
         info = _merged_info([tiles[k].source for k, *_ in staged], when)
-        used = [tiles[k].label for k, *_ in staged]
+        used = [tiles[k].label for k in sorted(k for k, *_ in staged)]  # in the order listed
         tags = {**info.tags(), **(extra_tags or {}), "MOSAIC_TILES": json.dumps(used)}
         covered, taken = _composite(opened, names, grid, (out_stack, out_masks, out_tile), tags,
                                     [t.label for t in tiles], block, progress)
