@@ -17,13 +17,21 @@ Each pipeline runs in a fresh process; its peak RSS is that process's ``ru_maxrs
 naive run is skipped (reported with its estimated need) when the machine has less free
 memory than it would take.
 
-    python benchmarks/bench_satellite.py [--quick] [--size N]
+A second case reads the same tile from a real-layout Level-2A ``.SAFE`` product (JPEG 2000
+bands, :func:`geofire.synth.safe.write_safe`) and compares geofire's ingest + every product
+with the bare GDAL decode of exactly the band files geofire reads (each read whole at its
+native resolution with rasterio, in a fresh process); both use the same ``GDAL_NUM_THREADS``
+(``--threads``, default: the machine's cores). Its ratio is ``decode_s / geofire_s``; the
+product target is geofire within 1.5x the decode (``target_ratio`` >= 1 meets it).
+
+    python benchmarks/bench_satellite.py [--quick] [--size N] [--case folder|safe|all]
 """
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import resource
 import shutil
 import sys
@@ -96,6 +104,54 @@ def make_scene(folder: Path, size: int, seed: int = 0) -> Path:
     return folder
 
 
+def make_safe(folder: Path, size: int, seed: int = 0) -> Path:
+    """The same tile as :func:`make_scene`, as a real-layout Level-2A ``.SAFE`` (JPEG 2000 bands,
+    1024 px tiles, the SCL at 20 m). Bands are read back one at a time from a GeoTIFF scene;
+    :func:`geofire.synth.safe.write_safe` takes them all at once (~1.4 GB at 10980 px)."""
+    import datetime as dt
+
+    import rasterio
+
+    from geofire.synth.safe import write_safe
+
+    done = sorted(folder.glob("*.SAFE"))
+    if done:
+        return done[0]
+    tifs = make_scene(folder / "tif", size, seed)
+    bands: dict[str, np.ndarray] = {}
+    for f in sorted(tifs.glob("*.tif")):
+        with rasterio.open(f) as ds:
+            bands[f.stem] = ds.read(1)
+            crs, transform = ds.crs, ds.transform
+        if f.stem == "B02":
+            t10 = transform
+    scl = bands.pop("SCL")
+    safe = write_safe(folder, level="L2A", baseline="05.10", sensing_time=dt.datetime(2022, 8, 24, 3, 35, 41,
+                                                                                    tzinfo=dt.UTC),
+                      bands=bands, crs=crs, transform_10m=t10, scl=scl)
+    del bands, scl
+    shutil.rmtree(tifs)
+    return safe
+
+
+def _decode(scene: Path, out: Path, q: Any) -> None:
+    """The bare GDAL decode: every band file geofire reads, whole, at its native resolution."""
+    import rasterio
+
+    from geofire.sentinel2.readers import open_source
+
+    src = open_source(scene)
+    refs = [*src.bands.values(), *([src.scl] if src.scl is not None else [])]
+    t0, c0 = time.perf_counter(), time.process_time()
+    px = 0
+    with rasterio.Env(GDAL_NUM_THREADS=os.environ.get("GDAL_NUM_THREADS", "ALL_CPUS")):
+        for ref in refs:
+            with rasterio.open(ref.path) as ds:
+                px += ds.read(ref.index).size
+    q.put({"seconds": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "peak_rss_mb": _rss_mb(),
+           "files": len(refs), "px": px})
+
+
 def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
@@ -111,17 +167,18 @@ def _geofire(scene: Path, out: Path, q: Any) -> None:
     from geofire.sentinel2.readers import open_source
     from geofire.sentinel2.stack import grid_for_source
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     src = open_source(scene)
     grid = grid_for_source(src, 10.0)
     ingest(src, grid, out / "s2_stack.tif", out / "s2_masks.tif", block=1024)
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     res = compute_fire_products(out / "s2_stack.tif", out / "s2_masks.tif", out / "rasters",
                                 FireParams(block=1024, quicklooks=False))
     write_vectors(out / "fire.gpkg", res.vectors)
     write_summary(out / "fire_summary.json", res.summary)
-    t2 = time.perf_counter()
+    t2, c2 = time.perf_counter(), time.process_time()
     q.put({"seconds": t2 - t0, "ingest_s": t1 - t0, "products_s": t2 - t1, "peak_rss_mb": _rss_mb(),
+           "cpu_s": c2 - c0, "ingest_cpu_s": c1 - c0, "products_cpu_s": c2 - c1,
            "fire_px": res.summary["active_fire"]["n_pixels"], "burned_ha": res.summary["burned_area"]["area_ha"]})
 
 
@@ -167,6 +224,7 @@ def _naive(scene: Path, out: Path, q: Any) -> None:
 
 
 def _in_process(fn: Any, scene: Path, out: Path) -> dict[str, Any]:
+    """Run ``fn(scene, out, queue)`` in a fresh interpreter (it inherits ``GDAL_NUM_THREADS``)."""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     p = ctx.Process(target=fn, args=(scene, out, q))
@@ -210,8 +268,37 @@ def bench(size: int, *, naive: bool | None = None, scene_dir: Path | None = None
         shutil.rmtree(work, ignore_errors=True)
 
 
+def bench_safe(size: int, *, scene_dir: Path | None = None, threads: int | None = None) -> list[dict[str, Any]]:
+    """One row: geofire on a .SAFE (JP2) tile vs the bare decode of its band files."""
+    threads = threads or os.cpu_count() or 1
+    os.environ["GDAL_NUM_THREADS"] = str(threads)  # the decode and geofire alike (spawned children inherit it)
+    work = Path(tempfile.mkdtemp(prefix="bench-s2safe-", dir="/tmp"))
+    try:
+        scene = make_safe(scene_dir or work / "scene", size)
+        (work / "gf").mkdir()
+        d = _in_process(_decode, scene, work)
+        g = _in_process(_geofire, scene, work / "gf")
+        ratio = d["seconds"] / g["seconds"]
+        return [{
+            "name": "s2_safe_jp2_vs_decode", "size": f"{size}x{size} px, 12 bands + SCL, .SAFE JP2",
+            "geofire_s": round(g["seconds"], 2), "baseline": f"bare GDAL decode of the {d['files']} band files",
+            "baseline_s": round(d["seconds"], 2), "ratio": round(ratio, 3),
+            "target_ratio": round(ratio * 1.5, 3),  # >= 1: geofire within 1.5x the decode
+            # CPU seconds (all threads): steadier than wall time on a shared machine
+            "cpu_ratio": round(d["cpu_s"] / g["cpu_s"], 3), "geofire_cpu_s": round(g["cpu_s"], 2),
+            "baseline_cpu_s": round(d["cpu_s"], 2),
+            "ingest_s": round(g["ingest_s"], 2), "products_s": round(g["products_s"], 2),
+            "ingest_cpu_s": round(g["ingest_cpu_s"], 2), "products_cpu_s": round(g["products_cpu_s"], 2),
+            "peak_rss_mb": round(g["peak_rss_mb"], 1), "baseline_peak_rss_mb": round(d["peak_rss_mb"], 1),
+            "gdal_num_threads": threads, "fire_px": g["fire_px"],
+        }]
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def cases(quick: bool) -> list[dict[str, Any]]:
-    return bench(QUICK_SIZE if quick else FULL_SIZE)
+    size = QUICK_SIZE if quick else FULL_SIZE
+    return bench(size) + bench_safe(size)
 
 
 if __name__ == "__main__":
@@ -220,8 +307,35 @@ if __name__ == "__main__":
     ap.add_argument("--size", type=int, help="tile size in 10 m pixels")
     ap.add_argument("--no-naive", action="store_true", help="skip the naive baseline")
     ap.add_argument("--scene", type=Path, help="keep/reuse the synthetic scene in this folder")
+    ap.add_argument("--case", choices=("folder", "safe", "all"), default="all",
+                    help="folder of GeoTIFFs vs naive numpy, .SAFE (JP2) vs the bare decode, or both")
+    ap.add_argument("--threads", type=int, help="GDAL_NUM_THREADS of the .SAFE case (default: the machine's cores)")
+    ap.add_argument("--profile", action="store_true",
+                    help="profile geofire on the .SAFE scene in this process (cProfile) instead of timing")
     args = ap.parse_args()
     size = args.size or (QUICK_SIZE if args.quick else FULL_SIZE)
-    for r in bench(size, naive=False if args.no_naive else None, scene_dir=args.scene):
-        print("  ".join(f"{k}={v}" for k, v in r.items()))
+    if args.profile:
+        import cProfile
+        import pstats
+        import queue
+
+        os.environ["GDAL_NUM_THREADS"] = str(args.threads or os.cpu_count() or 1)
+        scene_dir = args.scene / "safe" if args.scene else Path(tempfile.mkdtemp(prefix="bench-s2safe-"))
+        out = Path(tempfile.mkdtemp(prefix="bench-s2prof-", dir="/tmp"))
+        q: Any = queue.Queue()
+        prof = cProfile.Profile()
+        prof.runcall(_geofire, make_safe(scene_dir, size), out, q)
+        shutil.rmtree(out, ignore_errors=True)
+        print(q.get())
+        pstats.Stats(prof).sort_stats("cumulative").print_stats(45)
+        pstats.Stats(prof).sort_stats("tottime").print_stats(30)
+        sys.exit(0)
+    rows = []
+    if args.case in ("folder", "all"):
+        rows += bench(size, naive=False if args.no_naive else None,
+                      scene_dir=args.scene / "folder" if args.scene else None)
+    if args.case in ("safe", "all"):
+        rows += bench_safe(size, scene_dir=args.scene / "safe" if args.scene else None, threads=args.threads)
+    for r in rows:
+        print("  ".join(f"{k}={v}" for k, v in r.items()), flush=True)
     sys.exit(0)

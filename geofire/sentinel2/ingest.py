@@ -1,11 +1,16 @@
-"""Block-wise ingest: a scene source -> the ``s2_stack`` and ``s2_masks`` files on a grid.
+"""Strip-wise ingest: a scene source -> the ``s2_stack`` and ``s2_masks`` files on a grid.
 
-The grid is processed in blocks of ``block`` x ``block`` pixels; each block reads only its
-window of every band file (GDAL warps the needed source window), converts to reflectance
-and is written into a tiled, compressed GeoTIFF (the stack and masks are work files read
-back block by block: no overviews). Peak memory is about ``n_bands x block^2 x 4`` bytes plus GDAL's
-cache, independent of the grid size (a full 10980 x 10980 tile at 10 m with 12 bands stays
-well under 1 GB with the default block of 1024).
+The grid is processed in full-width strips of ``block`` rows, top to bottom. Every band file
+stays open for the whole pass (:class:`geofire.sentinel2.stack.BandReader`): on a grid aligned
+with the bands (a tile on its own footprint) each strip reads only the band rows it needs,
+whole block rows at a time so that each JPEG 2000 tile is decoded once, and resamples them
+without GDAL's warper; on any other grid GDAL warps each strip. The bands of a strip are read
+in parallel threads (GDAL and the resampling kernels release the GIL). The strip is
+converted to reflectance and written into tiled GeoTIFFs (the stack and masks are work files
+read back block by block: no overviews). Peak memory is about
+``(n_bands + 1) x block x width x 4`` bytes plus two block rows per band file and GDAL's cache,
+independent of the grid's height (a full 10980 x 10980 tile at 10 m with 12 bands: ~1 GB with
+the default block of 1024).
 """
 
 from __future__ import annotations
@@ -13,7 +18,9 @@ from __future__ import annotations
 import logging
 import os
 import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
 
@@ -25,16 +32,15 @@ from geofire.grid import GeoGrid, atomic_output, cog_copy
 from geofire.sentinel2.bands import BAND_NAMES, canonical_band
 from geofire.sentinel2.readers import SceneSource
 from geofire.sentinel2.stack import (
+    BandReader,
     Scene,
-    iter_blocks,
     masks_from_bands,
     masks_from_scl,
     no_overlap_error,
-    read_band,
-    read_scl,
+    scl_to_uint8,
 )
 
-__all__ = ["BlockWriter", "ingest", "MASK_CODES_TAG"]
+__all__ = ["BlockWriter", "ingest", "iter_strips", "MASK_CODES_TAG"]
 
 log = logging.getLogger(__name__)
 
@@ -48,9 +54,10 @@ class BlockWriter:
     def __init__(self, path: str | Path, grid: GeoGrid, *, count: int = 1, dtype: str = "float32",
                  nodata: float | None = None, descriptions: Sequence[str] | None = None,
                  tags: dict[str, Any] | None = None, overview_resampling: str = "average",
-                 cog: bool = True) -> None:
-        """``cog=False``: a tiled, DEFLATE-compressed GeoTIFF without overviews, written in
-        place of the staging file (for work files read back block by block, e.g. the stack)."""
+                 cog: bool = True, compress: str | None = "zstd") -> None:
+        """``cog=False``: a tiled GeoTIFF without overviews, written in place of the staging
+        file (for work files read back block by block, e.g. the stack), compressed with
+        ``compress`` (ZSTD level 1 with a predictor; None: uncompressed)."""
         import rasterio
 
         self.cog = cog
@@ -66,8 +73,9 @@ class BlockWriter:
         small = grid.width < 256 or grid.height < 256
         # a COG's staging file is uncompressed (written once, read once by the COG conversion)
         profile.update(tiled=not small, BIGTIFF="IF_SAFER")
-        if not cog:
-            profile.update(compress="deflate", zlevel=1, predictor=3 if self.is_float else 2)
+        if not cog and compress:  # ZSTD 1: ~2x faster than DEFLATE 1 to write and read, as small
+            profile.update(compress=compress, zstd_level=1, predictor=3 if self.is_float else 2,
+                           num_threads=str(_threads()))
         if not small:
             profile.update(blockxsize=256, blockysize=256)
         self._ds = rasterio.open(self.staging, "w", **profile)
@@ -91,8 +99,9 @@ class BlockWriter:
                 os.replace(self.staging, self.path)
                 return self.path
             with atomic_output(self.path) as tmp:
+                # DEFLATE level 1: about half the time of the default level 6 for ~1 % more bytes
                 cog_copy(self.staging, tmp, is_float=self.is_float, overview_resampling=self.overview_resampling,
-                         NUM_THREADS="2")
+                         NUM_THREADS=str(_threads()), LEVEL="1")
         finally:
             self._td.cleanup()
         return self.path
@@ -158,7 +167,7 @@ def ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pat
 def _ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_path: str | Path, *,
            bands: Sequence[str] | None = None, block: int = 1024, resampling: str = "bilinear",
            progress: Callable[[str], None] | None = None, extra_tags: dict[str, Any] | None = None) -> Scene:
-    """Read ``bands`` (default: all present) of ``source`` onto ``grid`` block by block and
+    """Read ``bands`` (default: all present) of ``source`` onto ``grid`` strip by strip and
     write the stack and mask files. Returns a :class:`Scene` *without pixels* (metadata and
     grid) -- read the files for the pixels."""
     names = [canonical_band(b) or b for b in (bands or source.band_names)]
@@ -168,30 +177,66 @@ def _ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pa
     tags = source.info.tags()
     tags.update(extra_tags or {})
     any_data = False
-    blocks = list(iter_blocks(grid, block))
-    # work files: tiled + compressed, no overviews (read back block by block, never displayed)
-    with BlockWriter(stack_path, grid, count=len(names), descriptions=names, tags=tags, cog=False) as sw, \
-            BlockWriter(masks_path, grid, count=1, dtype="uint8", nodata=None, cog=False,
-                        tags={"CODES": MASK_CODES_TAG}, overview_resampling="nearest") as mw:
-        buf = np.empty((len(names), min(block, grid.height), min(block, grid.width)), dtype="float32")
-        for i, (core, _, bgrid) in enumerate(blocks):
-            h, w = int(core.height), int(core.width)
-            arr = buf[:, :h, :w]
-            for k, name in enumerate(names):
-                read_band(source.bands[name], bgrid, resampling=rs, out=arr[k])
-            sub = Scene(bgrid, {n: arr[k] for k, n in enumerate(names)}, source.info)
+    strips = list(iter_strips(grid, block))
+    with ExitStack() as stack:
+        # every band file stays open for the whole pass: a JPEG 2000 tile is decoded once and
+        # stays in GDAL's cache while the strips that need it are read
+        readers = [stack.enter_context(BandReader(source.bands[n], grid, resampling=rs)) for n in names]
+        if source.scl is not None:
+            readers.append(stack.enter_context(BandReader(source.scl, grid, resampling=Resampling.nearest,
+                                                          as_reflectance=False)))
+        # work files, tiled, no overviews (read back block by block, never displayed). The stack is
+        # not compressed: float reflectance with its noisy low bits shrinks only to ~70 % under
+        # ZSTD + predictor, for ~4x the CPU time of writing and reading it back plain
+        sw = stack.enter_context(BlockWriter(stack_path, grid, count=len(names), descriptions=names, tags=tags,
+                                             cog=False, compress=None))
+        mw = stack.enter_context(BlockWriter(masks_path, grid, count=1, dtype="uint8", nodata=None, cog=False,
+                                             tags={"CODES": MASK_CODES_TAG}, overview_resampling="nearest"))
+        # one reader per thread: GDAL decodes and the resampling kernel runs without the GIL
+        pool = stack.enter_context(ThreadPoolExecutor(max_workers=min(len(readers), _threads())))
+        buf = np.empty((len(readers), min(block, grid.height), grid.width), dtype="float32")
+        for i, win in enumerate(strips):
+            arr = buf[:, :int(win.height), :]
+            list(pool.map(BandReader.read, readers, [win] * len(readers), arr))
+            band_arr = arr[:len(names)]
+            sub = Scene(grid.window_grid(win), {n: band_arr[k] for k, n in enumerate(names)}, source.info)
             valid = sub.valid()
             any_data |= bool(valid.any())
             if source.scl is not None:
-                masks = masks_from_scl(read_scl(source.scl, bgrid), valid)
+                masks = masks_from_scl(scl_to_uint8(arr[-1]), valid)
             else:
                 masks = masks_from_bands(sub)
-            sw.write(arr, core)
-            mw.write(masks, core, band=1)
-            if progress and len(blocks) > 1:
-                progress(f"ingest block {i + 1}/{len(blocks)}")
+            sw.write(band_arr, win)
+            mw.write(masks, win, band=1)
+            if progress and len(strips) > 1:
+                progress(f"ingest strip {i + 1}/{len(strips)}")
         if not any_data:
             raise no_overlap_error(source, grid)
-    log.info("ingest: %s -> %s (%d bands, %dx%d, %d blocks)", source.path, stack_path, len(names),
-             grid.height, grid.width, len(blocks))
+    log.info("ingest: %s -> %s (%d bands, %dx%d, %d strips)", source.path, stack_path, len(names),
+             grid.height, grid.width, len(strips))
     return Scene(grid, {}, source.info, None, None)
+
+
+def _threads() -> int:
+    """Worker threads: ``GDAL_NUM_THREADS`` when it is a number, else the machine's cores."""
+    v = os.environ.get("GDAL_NUM_THREADS", "")
+    return max(1, int(v)) if v.isdigit() else max(1, os.cpu_count() or 1)
+
+
+def iter_strips(grid: GeoGrid, rows: int) -> Iterator[Window]:
+    """Full-width windows of ``rows`` rows (the last one shorter) covering ``grid``.
+
+    Parameters
+    ----------
+    grid
+        The grid to cover.
+    rows
+        Rows per strip.
+
+    Returns
+    -------
+    Iterator of Window
+        The strips, top to bottom.
+    """
+    for r0 in range(0, grid.height, rows):
+        yield Window(0, r0, grid.width, min(rows, grid.height - r0))

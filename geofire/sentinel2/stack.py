@@ -29,6 +29,7 @@ from geofire.sentinel2.readers import BandRef, SceneSource
 
 __all__ = [
     "Scene",
+    "BandReader",
     "read_scene",
     "read_band",
     "iter_blocks",
@@ -104,10 +105,125 @@ def read_band(ref: BandRef, grid: GeoGrid, *, resampling: Resampling = Resamplin
     return dst
 
 
+class BandReader:
+    """One band file kept open while windows of one grid are read from it, in any order.
+
+    When the grid is aligned with the band (same CRS, a whole-number pixel-size ratio, the
+    origin on a pixel corner: a tile on its own footprint) each window reads only the band
+    pixels it needs and resamples them in :mod:`geofire.sentinel2.resample`, which gives
+    GDAL's bilinear / nearest values; the open file keeps its decoded blocks (JPEG 2000 tiles)
+    in GDAL's cache for the next window. Otherwise each window goes through GDAL's warper
+    (:func:`read_band`). Not thread-safe: one reader per thread at a time.
+
+    Parameters
+    ----------
+    ref
+        The band.
+    grid
+        The grid the windows are taken from.
+    resampling
+        ``bilinear`` or ``nearest`` use the aligned path; others always warp.
+    as_reflectance
+        Convert DNs to reflectance with the band's offset and scale.
+    """
+
+    def __init__(self, ref: BandRef, grid: GeoGrid, *, resampling: Resampling = Resampling.bilinear,
+                 as_reflectance: bool = True) -> None:
+        from geofire.sentinel2.resample import alignment
+
+        self.ref, self.grid, self.resampling, self.as_reflectance = ref, grid, resampling, as_reflectance
+        self._ds = open_raster(ref.path, sharing=False)
+        try:
+            ds = self._ds
+            if ds.crs is None:
+                raise InputDataError(f"{ref.path}: the band file has no CRS/georeferencing; "
+                                     "cannot place it on the grid")
+            self.nodata = ref.nodata if ref.nodata is not None else ds.nodata
+            integer = np.dtype(ds.dtypes[ref.index - 1]).kind in "ui"  # NaN no data: left to the warper
+            # rows per read: the file's block height (a JPEG 2000 tile), within reason for untiled files
+            self._block_rows = int(min(max(ds.block_shapes[ref.index - 1][0], 1), 1024))
+            self._buf: tuple[int, int, np.ndarray] | None = None  # (first row, first col, rows) kept
+            self.aligned = (alignment(ds.transform, ds.crs, ds.shape, grid)
+                            if integer and resampling in (Resampling.bilinear, Resampling.nearest) else None)
+        except BaseException:
+            self._ds.close()
+            raise
+
+    def read(self, window: Window, out: np.ndarray | None = None) -> np.ndarray:
+        """The grid window as float32 (NaN where no data), reflectance unless told otherwise."""
+        import rasterio
+
+        from geofire.sentinel2.resample import resample_aligned, source_window
+
+        h, w = int(window.height), int(window.width)
+        dst = out if out is not None else np.empty((h, w), dtype="float32")
+        al = self.aligned
+        if al is None:
+            read_band(self.ref, self.grid.window_grid(window), resampling=self.resampling,
+                      as_reflectance=self.as_reflectance, out=dst)
+            return dst
+        r0, c0 = int(window.row_off), int(window.col_off)
+        bilinear = self.resampling == Resampling.bilinear
+        sw = source_window(al, r0, c0, h, w, bilinear)
+        if sw is None:
+            dst.fill(np.nan)
+            return dst
+        try:
+            src = self._rows(sw)
+        except rasterio.errors.RasterioError as exc:
+            raise InputDataError(f"{self.ref.path}: cannot read band {self.ref.index} ({exc})") from exc
+        resample_aligned(src, sw, al, r0, c0, dst, bilinear=bilinear, nodata=self.nodata)
+        if self.as_reflectance and (self.ref.offset != 0.0 or self.ref.scale != 1.0):
+            dst += np.float32(self.ref.offset)
+            dst /= np.float32(self.ref.scale)
+        return dst
+
+    def _rows(self, sw: tuple[int, int, int, int]) -> np.ndarray:
+        """Band rows ``sw`` from the file, read in whole block rows and kept for the next call.
+
+        A JPEG 2000 tile is decoded whole for any window that touches it (GDAL keeps no decoded
+        tiles between reads), so a window that cuts a tile row -- a 20 m band's half tile row
+        per 10 m strip, the one-row bilinear halo -- would decode it again. Reading from block
+        row to block row and keeping the last rows decodes each tile once when the windows
+        come top to bottom (as strips do)."""
+        r0, c0, h, w = sw
+        buf = self._buf
+        same_cols = buf is not None and buf[1] == c0 and buf[2].shape[1] == w
+        if buf is not None and same_cols and buf[0] <= r0 and r0 + h <= buf[0] + len(buf[2]):
+            return buf[2][r0 - buf[0]:r0 - buf[0] + h]
+        bh = self._block_rows
+        stop = min(self._ds.height, -(-(r0 + h) // bh) * bh)
+        have = None
+        if buf is not None and same_cols and buf[0] <= r0 < buf[0] + len(buf[2]):
+            first, start = r0, buf[0] + len(buf[2])  # go on below the rows kept
+            have = buf[2][r0 - buf[0]:]
+        else:
+            first = start = (r0 // bh) * bh
+        rows = self._ds.read(self.ref.index, window=Window(c0, start, w, stop - start))
+        if have is not None and len(have):
+            rows = np.concatenate([have, rows])
+        self._buf = (first, c0, rows)
+        return rows[r0 - first:r0 - first + h]
+
+    def close(self) -> None:
+        self._buf = None
+        self._ds.close()
+
+    def __enter__(self) -> BandReader:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
+
+
+def scl_to_uint8(a: np.ndarray) -> np.ndarray:
+    """A float SCL read (NaN = no data) as uint8 classes (0 = no data)."""
+    return np.where(np.isfinite(a), a, 0).astype("uint8")
+
+
 def read_scl(ref: BandRef, grid: GeoGrid) -> np.ndarray:
     """The L2A scene classification onto ``grid`` (nearest; 0 = no data)."""
-    a = read_band(ref, grid, resampling=Resampling.nearest, as_reflectance=False)
-    return np.where(np.isfinite(a), a, 0).astype("uint8")
+    return scl_to_uint8(read_band(ref, grid, resampling=Resampling.nearest, as_reflectance=False))
 
 
 def read_scene(source: SceneSource, grid: GeoGrid, *, bands: Sequence[str] | None = None,
