@@ -84,7 +84,8 @@ def test_vehicles_on_a_burning_road_are_caught_and_counted():
     caught, the ones behind cannot pass; every vehicle is safe, caught or travelling."""
     net = _chain(close_s=200.0, burn_s=230.0)
     trips = _trips(600)
-    res = simulate(net, trips, [SinkSpec("S", "d")], TrafficParams(end_s=1800))
+    # the closing time as it is (not stepped to the minute): the 30 s between closing and burning matter
+    res = simulate(net, trips, [SinkSpec("S", "d")], TrafficParams(end_s=1800, closure_step_s=0))
     _conserved(res, trips)
     c = res.counts
     assert c["caught"] > 0 and c["safe"] > 0
@@ -151,3 +152,32 @@ def test_ids_with_spaces_and_commas_are_kept():
     _conserved(res, trips)
     assert set(res.shelter) == {t.id for t in trips} - {k for k, v in res.status.items() if v != "safe"}
     assert "Village B square" in set(res.shelter.values()) and "Village B square" in res.shelter_full_s
+
+
+def test_a_driver_whose_road_ahead_is_closed_turns_back():
+    """The road ahead (b -> c, towards the far shelter) closes before the vehicles leave; the
+    only way out is to turn back at b, a bend of the road and no junction: SUMO builds no U-turn
+    there unless asked, and a vehicle let onto the road then has no route at all (SUMO 1.28
+    crashed on it). Every vehicle turns back and reaches the near shelter at a."""
+    net = SimNetwork({"a": (0, 0), "b": (1000, 0), "c": (2000, 0)}, (
+        SimLink("ab", "a", "b", 1000, V, 1), SimLink("ba", "b", "a", 1000, V, 1),
+        SimLink("bc", "b", "c", 1000, V, 1, close_s=30.0, burn_s=5000.0),
+        SimLink("cb", "c", "b", 1000, V, 1, close_s=30.0, burn_s=5000.0)))
+    trips = _trips(20, origin="ab", depart=120.0)
+    res = simulate(net, trips, [SinkSpec("A", "a"), SinkSpec("C", "c")], TrafficParams(end_s=3600))
+    _conserved(res, trips)
+    assert res.counts == {"safe": 20, "caught": 0, "travelling": 0}
+    assert set(res.shelter.values()) == {"A"} and res.held == 0
+
+
+def test_closing_times_are_stepped_down_never_later():
+    """Roads closing in one minute share one SUMO rerouter: each closes at most a step early."""
+    from geofire.evacuation.simulate import closing_times_stepped
+
+    net = _chain(close_s=200.0, burn_s=230.0)
+    stepped = {ln.id: ln.close_s for ln in closing_times_stepped(net, 60.0).links}
+    assert stepped == {"in": math.inf, "mid": 180.0, "out": math.inf}
+    assert closing_times_stepped(net, 0.0) is net
+    for t in (0.0, 59.9, 60.0, 61.0, 3599.5):
+        s = closing_times_stepped(_chain(close_s=t), 60.0).links[1].close_s
+        assert t - 60.0 < s <= t and s % 60.0 == 0.0

@@ -55,7 +55,7 @@ import numpy as np
 from geofire.errors import GeofireError, InputDataError
 
 __all__ = ["SimLink", "SimNetwork", "Trip", "SinkSpec", "TrafficParams", "SimResult", "LoadRow",
-           "SimulationError", "simulate", "lane_capacity_vps", "SINK_PREFIX"]
+           "SimulationError", "simulate", "lane_capacity_vps", "closing_times_stepped", "SINK_PREFIX"]
 
 log = logging.getLogger(__name__)
 
@@ -184,6 +184,10 @@ class TrafficParams:
         Each route search scales every edge's travel time by a random factor in
         ``[1, route_noise]`` (SUMO ``--weights.random-factor``): drivers spread over routes of
         nearly the same time instead of all taking one (1 = no noise).
+    closure_step_s
+        Roads close at their closing time rounded down to a multiple of this, s (at most this
+        early, never late): the roads closing in one step share one SUMO rerouter, which keeps
+        the simulator's memory linear in the network (:func:`closing_times_stepped`).
     step_s
         Simulation time step, s (0.5 s: with 1 s the discrete headways lose about 8 % of the
         lane capacity at 72 km/h).
@@ -199,6 +203,7 @@ class TrafficParams:
     seed: int = 0
     step_s: float = 0.5
     route_noise: float = 1.2
+    closure_step_s: float = 60.0
 
 
 def lane_capacity_vps(speed_mps: float, p: TrafficParams) -> float:
@@ -385,16 +390,45 @@ def _build_net(d: Path) -> None:
            "--output-file", str(d / "net.net.xml"), "--no-internal-links", "true", "--no-turnarounds", "false",
            "--offset.disable-normalization", "true", "--geometry.remove", "false", "--junctions.join", "false",
            "--tls.guess", "false", "--no-warnings", "true", "--junctions.corner-detail", "0",
+           # a driver can turn back anywhere on a road, not only at junctions (the way ahead may burn)
+           "--no-turnarounds.geometry", "false",
            "--default.junctions.radius", "0", "--check-lane-foes.all", "false"]
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
         raise InputDataError(f"evacuation: SUMO netconvert could not build the road network: {r.stderr.strip()[-800:]}")
 
 
+def closing_times_stepped(net: SimNetwork, step_s: float) -> SimNetwork:
+    """``net`` with every road's closing time rounded down to a multiple of ``step_s``.
+
+    Roads close at most ``step_s`` early, never late. All roads closing in one step share one
+    SUMO rerouter (:func:`_write_closures`): SUMO keeps a table the size of the network for each
+    rerouter, so one rerouter per road grows memory with the square of the network (4.8 GB for
+    33 560 roads), one per step with the network and the simulated window only.
+
+    Parameters
+    ----------
+    net
+        The simulator network.
+    step_s
+        The closing-time step, s (0 or less: times unchanged).
+
+    Returns
+    -------
+    SimNetwork
+        The same nodes, the links with their stepped closing times.
+    """
+    if step_s <= 0:
+        return net
+    links = tuple(replace(ln, close_s=math.floor(ln.close_s / step_s) * step_s) if math.isfinite(ln.close_s)
+                  else ln for ln in net.links)
+    return replace(net, links=links)
+
+
 def _write_closures(d: Path, net: SimNetwork) -> None:
-    """``closures.add.xml``: one SUMO rerouter per road the fire closes, closing it to cars from
-    its closing time on (``closingReroute``). Vehicles entering the road or one that leads into
-    it are re-routed at once; the rerouting devices avoid it from then on.
+    """``closures.add.xml``: SUMO rerouters closing the roads to cars from their closing times
+    on (``closingReroute``), one rerouter per closing time. Vehicles entering a closed road or
+    one that leads into it are re-routed at once; the rerouting devices avoid it from then on.
 
     SUMO's own closures rather than lane permissions changed over TraCI: SUMO 1.28 crashes (a
     segmentation fault inside the step) one step after lanes are closed that way under heavy
@@ -403,15 +437,18 @@ def _write_closures(d: Path, net: SimNetwork) -> None:
     into: dict[str, list[str]] = {}
     for ln in net.links:
         into.setdefault(ln.v, []).append(ln.id)
+    at: dict[float, list[SimLink]] = {}
+    for ln in net.links:
+        if ln.close_s < _FOREVER_S:  # never closes (or after any simulation ends): no rerouter
+            at.setdefault(max(ln.close_s, 0.0), []).append(ln)
     with open(d / "closures.add.xml", "w") as f:
         f.write("<additional>\n")
-        for ln in net.links:
-            if not ln.close_s < _FOREVER_S:  # never closes (or after any simulation ends)
-                continue
-            trigger = " ".join(dict.fromkeys([ln.id, *into.get(ln.u, [])]))
-            f.write(f'  <rerouter id={quoteattr("close:" + ln.id)} edges={quoteattr(trigger)}>'
-                    f'<interval begin="{max(ln.close_s, 0.0):.2f}" end="{_FOREVER_S:.0f}">'
-                    f'<closingReroute id={quoteattr(ln.id)} disallow="{_VCLASS}"/></interval></rerouter>\n')
+        for k, (t, closing) in enumerate(sorted(at.items())):
+            trigger = " ".join(dict.fromkeys(e for ln in closing for e in (ln.id, *into.get(ln.u, []))))
+            f.write(f'  <rerouter id="close{k}" edges={quoteattr(trigger)}>'
+                    f'<interval begin="{t:.2f}" end="{_FOREVER_S:.0f}">')
+            f.writelines(f'<closingReroute id={quoteattr(ln.id)} disallow="{_VCLASS}"/>' for ln in closing)
+            f.write("</interval></rerouter>\n")
         f.write("</additional>\n")
 
 
@@ -433,7 +470,7 @@ class _Run:
     """The stepping loop: closures, caught vehicles, shelter capacities."""
 
     def __init__(self, traci: Any, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec],
-                 step_s: float = 1.0) -> None:
+                 connections: Sequence[tuple[str, str]], step_s: float = 1.0) -> None:
         self.t = traci
         self.step_s = step_s
         close_of = {ln.id: ln.close_s for ln in net.links}
@@ -441,15 +478,17 @@ class _Run:
         self.due = sorted((t.depart_s, t.id) for t in trips if close_of[t.origin] > t.depart_s)
         self.di = 0
         self.held: set[str] = set()
-        self.full: set[str] = set()
-        # the way out: nodes from which an open road leads to an open shelter, recomputed after a
-        # closure when a vehicle needs it (closures are for good)
-        node = {n: i for i, n in enumerate(net.nodes)}
-        self.link_index = {ln.id: i for i, ln in enumerate(net.links)}
-        self.lu = np.array([node[ln.u] for ln in net.links], dtype=np.int64)
-        self.lv = np.array([node[ln.v] for ln in net.links], dtype=np.int64)
-        self.open = np.ones(len(net.links), dtype=bool)
-        self.sink_node = {SINK_PREFIX + s.id: node[s.node] for s in sinks}
+        # the way out: roads from which SUMO's own connections (a turn the network does not build
+        # is no way) lead over open roads to an open shelter; recomputed after a closure when a
+        # vehicle needs it (closures are for good)
+        edges = [ln.id for ln in net.links] + [SINK_PREFIX + s.id for s in sinks]
+        self.edge_index = {e: i for i, e in enumerate(edges)}
+        pairs = [(self.edge_index[a], self.edge_index[b]) for a, b in connections
+                 if a in self.edge_index and b in self.edge_index]
+        self.conn_from = np.array([a for a, _ in pairs], dtype=np.int64)
+        self.conn_to = np.array([b for _, b in pairs], dtype=np.int64)
+        self.open = np.ones(len(edges), dtype=bool)
+        self.sink_edges = [self.edge_index[SINK_PREFIX + s.id] for s in sinks]
         self.reach: np.ndarray | None = None
         self.res = SimResult()
         self.close = sorted((ln.close_s, ln.id) for ln in net.links if math.isfinite(ln.close_s))
@@ -459,35 +498,37 @@ class _Run:
         self.ci = self.bi = 0
         self.sinks = {SINK_PREFIX + s.id: s for s in sinks}
         self.arrived_at: dict[str, int] = {s.id: 0 for s in sinks}
-        self.burned: set[str] = set()
         self.res.status = {t.id: "travelling" for t in trips}
+        for t in trips:  # their own road is closed by the fire before they leave (never loaded)
+            if close_of[t.origin] <= t.depart_s:
+                self.res.status[t.id] = "caught"
+                self.res.caught[t.id] = (t.depart_s, t.origin)
 
     def _close_lanes(self, edge: str, lanes: int) -> None:
         for i in range(lanes):
             self.t.lane.setDisallowed(f"{edge}_{i}", [_VCLASS])
 
     def _way_out(self, edge: str) -> bool:
-        """``edge`` is open and an open road leads from its end to an open shelter."""
+        """``edge`` is open and SUMO's connections lead from it over open roads to an open shelter."""
         if self.reach is None:
             from scipy.sparse import csr_matrix
             from scipy.sparse.csgraph import breadth_first_order
 
-            nodes = int(max(self.lu.max(initial=0), self.lv.max(initial=0))) + 2
-            src = [k for e, k in self.sink_node.items() if e not in self.full]
-            # reversed open roads, plus a root joined to every open shelter's node
-            rows = np.concatenate([self.lv[self.open], np.full(len(src), nodes - 1)])
-            cols = np.concatenate([self.lu[self.open], np.array(src, dtype=np.int64)])
-            g = csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(nodes, nodes))
-            self.reach = np.zeros(nodes, dtype=bool)
-            self.reach[breadth_first_order(g, nodes - 1, directed=True, return_predecessors=False)] = True
-        i = self.link_index[edge]
-        return bool(self.open[i] and self.reach[self.lv[i]])
+            n = self.open.size + 1  # the edges and a root joined to every open shelter's entry
+            use = self.open[self.conn_from] & self.open[self.conn_to]
+            src = np.array([e for e in self.sink_edges if self.open[e]], dtype=np.int64)
+            # connections reversed: from the root back along the ways into the shelters
+            rows = np.concatenate([self.conn_to[use], np.full(src.size, n - 1)])
+            cols = np.concatenate([self.conn_from[use], src])
+            g = csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n, n))
+            self.reach = np.zeros(n, dtype=bool)
+            self.reach[breadth_first_order(g, n - 1, directed=True, return_predecessors=False)] = True
+        i = self.edge_index[edge]
+        return bool(self.open[i] and self.reach[i])
 
     def _closed(self, edge: str) -> None:
         """``edge`` (a road or a shelter's entry) has closed: the way out is to be recomputed."""
-        i = self.link_index.get(edge)
-        if i is not None:
-            self.open[i] = False
+        self.open[self.edge_index[edge]] = False
         self.reach = None
 
     def hold_cut_off(self, now: float, closed: bool) -> None:
@@ -532,7 +573,6 @@ class _Run:
             newly.append(self.burn[self.bi][1])
             self.bi += 1
         for e in newly:
-            self.burned.add(e)
             for v in t.edge.getLastStepVehicleIDs(e):
                 self._catch(v, now, e)
         if newly:  # a vehicle waiting for its first road is caught when that road burns
@@ -553,7 +593,6 @@ class _Run:
                             and s.id not in self.res.shelter_full_s:
                         self.res.shelter_full_s[s.id] = now
                         self._close_lanes(sink_edge, 3)
-                        self.full.add(sink_edge)
                         self._closed(sink_edge)
                         closed = True
         self.hold_cut_off(now, closed)
@@ -584,14 +623,35 @@ class _Run:
                 self.res.status[v] = "caught"
                 self.res.caught[v] = (now, e)
 
-    def finish(self, now: float) -> None:
-        """Vehicles whose departure lies after the window's end, but whose home burned in it."""
+    def idle(self, end_s: float) -> bool:
+        """No vehicle on the road or waiting to enter it, and none due before ``end_s``."""
+        if self.t.simulation.getMinExpectedNumber() > 0:
+            return False
+        return self.di >= len(self.due) or self.due[self.di][0] >= end_s
+
+    def finish(self, end_s: float) -> None:
+        """Vehicles not on the road at the end whose home burns by ``end_s``: caught at home.
+
+        They are those held at home (no way out) and those due to leave after the window's end.
+        The loop may stop before ``end_s`` once no vehicle is on the road or due: nothing else
+        can happen to them then but their road burning.
+        """
         for v, e in self.origin.items():
-            if self.res.status[v] == "travelling" and self.burn_of.get(e, math.inf) <= now and \
-                    v not in self.res.caught and e in self.burned:
-                # never loaded: their home burned before they left
+            if self.res.status[v] == "travelling" and self.burn_of.get(e, math.inf) <= end_s:
                 self.res.status[v] = "caught"
                 self.res.caught[v] = (self.burn_of[e], e)
+
+
+def _read_connections(path: Path) -> list[tuple[str, str]]:
+    """The edge-to-edge connections of a SUMO network file (the turns a vehicle can make)."""
+    pairs: list[tuple[str, str]] = []
+    for _, el in ET.iterparse(path, events=("end",)):
+        if el.tag == "connection":
+            a, b = el.get("from", ""), el.get("to", "")
+            if not a.startswith(":") and not b.startswith(":"):
+                pairs.append((a, b))
+        el.clear()
+    return pairs
 
 
 def _read_edgedata(path: Path, links: set[str]) -> list[LoadRow]:
@@ -654,6 +714,7 @@ def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], 
     if bad:
         raise InputDataError(f"evacuation: trips start on unknown roads: {', '.join(bad[:5])}")
     t0 = time.perf_counter()
+    net = closing_times_stepped(net, params.closure_step_s)
     # SUMO ids take no spaces, commas, quotes...: vehicles and shelters run under plain ids
     vid = {f"v{i}": t.id for i, t in enumerate(trips)}
     sid = {f"s{i}": s.id for i, s in enumerate(sinks)}
@@ -666,13 +727,10 @@ def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], 
         _netconvert(d)
         _write_closures(d, net)
         close = {ln.id: ln.close_s for ln in net.links}
-        late = [t for t in trips if close[t.origin] <= t.depart_s]
-        # vehicles leaving after the window stay "travelling" (not yet out)
+        # vehicles leaving after the window stay "travelling" (not yet out); those whose own road
+        # closes before they leave are caught at home (the stepping loop counts them)
         _write_demand(d, [t for t in trips if close[t.origin] > t.depart_s and t.depart_s < params.end_s], params)
         res = _run_isolated(d, net, trips, sinks, params)
-        for t in late:  # their own road is closed by the fire before they leave
-            res.status[t.id] = "caught"
-            res.caught[t.id] = (t.depart_s, t.origin)
         res.road_load = _read_edgedata(d / "edgedata.xml", ids)
     res.status = {vid[k]: v for k, v in res.status.items()}
     res.safe_s = {vid[k]: v for k, v in res.safe_s.items()}
@@ -722,7 +780,7 @@ def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSp
            "--ignore-route-errors", "true", "--collision.action", "none",
            "--weights.random-factor", f"{max(p.route_noise, 1.0):g}"]
     traci.start(cmd)
-    run = _Run(traci, net, trips, sinks, p.step_s)
+    run = _Run(traci, net, trips, sinks, _read_connections(d / "net.net.xml"), p.step_s)
     try:
         now = traci.simulation.getTime()
         run.hold_cut_off(now, False)
@@ -731,14 +789,14 @@ def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSp
             traci.simulation.step()
             now = traci.simulation.getTime()
             run.step(now)
-            if all(s != "travelling" for s in run.res.status.values()):
-                break
+            if run.idle(p.end_s):
+                break  # the rest is settled by finish()
             if progress is not None and now - last_report >= 1800:
                 c = run.res.counts
                 progress(f"  t = {now / 60:.0f} min: {c['safe']} safe, {c['caught']} caught, "
                          f"{c['travelling']} still to go")
                 last_report = now
-        run.finish(now)
+        run.finish(p.end_s)
     finally:
         traci.close()
     return run.res
