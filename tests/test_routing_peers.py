@@ -98,6 +98,33 @@ def test_one_to_all_with_closed_arcs_equals_scipy_without_them(graph):
             assert res.time == pytest.approx(got[t], rel=1e-12) or (np.isinf(got[t]) and not res.reachable)
 
 
+def test_one_to_all_with_closing_times_equals_label_correcting_fixpoint(graph):
+    """Finite closing times and a margin: the earliest safe arrival at every node equals the
+    fixpoint of relaxing every arc over and over (Bellman-Ford, no heap, no early exit)."""
+    csr, *_ = graph
+    rng = np.random.default_rng(2)
+    tt = csr.length_m / rng.uniform(5.0, 25.0, csr.n_slots)
+    closes = rng.uniform(0.0, 4000.0, csr.n_slots)
+    margin, depart, s = 60.0, 50.0, 3
+    want = np.full(csr.n_nodes, np.inf)
+    want[s] = depart
+    for _ in range(csr.n_nodes):
+        te = want[csr.tails] + tt
+        ok = te + margin <= closes
+        new = want.copy()
+        np.minimum.at(new, csr.heads[ok], te[ok])
+        if np.array_equal(new, want):
+            break
+        want = new
+    got, pred = one_to_all(csr, s, weight=tt, closes=closes, margin=margin, depart_s=depart)
+    assert np.isfinite(got).sum() > 20 and np.isinf(got).sum() > 20  # the fire both lets through and cuts off
+    assert np.array_equal(np.isinf(got), np.isinf(want))
+    np.testing.assert_allclose(got[np.isfinite(want)], want[np.isfinite(want)], rtol=1e-12)
+    # every slot on the tree is left before it closes (minus the margin)
+    slot = pred[pred >= 0]
+    assert np.all(got[csr.heads[slot]] + margin <= closes[slot])
+
+
 def test_one_to_all_rejects_bad_input(graph):
     csr, *_ = graph
     with pytest.raises(InputDataError, match="not a node"):
