@@ -44,6 +44,7 @@ import sys
 import time
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -96,13 +97,13 @@ def _have(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
 
-def build_peers(u: np.ndarray, v: np.ndarray, length: np.ndarray, n: int) -> dict[str, tuple[object, float]]:
+def build_peers(u: np.ndarray, v: np.ndarray, length: np.ndarray, n: int) -> dict[str, tuple[Any, float]]:
     """Each installed peer's graph of the same arcs and lengths, with its build time (seconds).
 
     Keys ``igraph`` (directed ``igraph.Graph``, lengths in the edge attribute ``"length"``),
     ``rustworkx`` (``PyDiGraph`` whose edge payload is the length) and ``scipy`` (a CSR matrix;
     csgraph reads an absent entry as no arc, so a zero-length arc would be lost: checked)."""
-    out: dict[str, tuple[object, float]] = {}
+    out: dict[str, tuple[Any, float]] = {}
     if _have("igraph"):
         import igraph as ig
 
@@ -133,10 +134,10 @@ def build_peers(u: np.ndarray, v: np.ndarray, length: np.ndarray, n: int) -> dic
     return out
 
 
-def peer_p2p(peer: str, graph: object, s: int, t: int) -> float:
+def peer_p2p(peer: str, graph: Any, s: int, t: int) -> float:
     """Shortest length from ``s`` to ``t`` by the peer's early-stopping query (``inf``: none)."""
     if peer == "igraph":
-        return float(graph.distances(s, t, weights="length", algorithm="dijkstra")[0][0])  # type: ignore[attr-defined]
+        return float(graph.distances(s, t, weights="length", algorithm="dijkstra")[0][0])
     if peer == "rustworkx":
         import rustworkx as rx
 
@@ -145,10 +146,10 @@ def peer_p2p(peer: str, graph: object, s: int, t: int) -> float:
     raise ValueError(f"{peer} has no point-to-point query that stops at the target")
 
 
-def peer_one_to_all(peer: str, graph: object, s: int) -> object:
+def peer_one_to_all(peer: str, graph: Any, s: int) -> Any:
     """The peer's one-to-all query from ``s``, in its own result type (what is timed)."""
     if peer == "igraph":
-        return graph.distances(s, weights="length", algorithm="dijkstra")  # type: ignore[attr-defined]
+        return graph.distances(s, weights="length", algorithm="dijkstra")
     if peer == "rustworkx":
         import rustworkx as rx
 
@@ -160,13 +161,13 @@ def peer_one_to_all(peer: str, graph: object, s: int) -> object:
     raise ValueError(f"unknown peer {peer!r}")
 
 
-def peer_costs(peer: str, result: object, s: int, n: int) -> np.ndarray:
+def peer_costs(peer: str, result: Any, s: int, n: int) -> np.ndarray:
     """(n,) costs from a :func:`peer_one_to_all` result (``inf`` = unreachable)."""
     if peer == "igraph":
-        return np.asarray(result[0], dtype=np.float64)  # type: ignore[index]
+        return np.asarray(result[0], dtype=np.float64)
     if peer == "rustworkx":
         d = np.full(n, np.inf)
-        items = result.items()  # type: ignore[attr-defined]
+        items = result.items()
         if items:
             idx, val = zip(*items, strict=True)
             d[list(idx)] = val
@@ -190,7 +191,7 @@ def _check(ok: bool, what: str) -> None:
         raise AssertionError(f"{what}: costs differ from geofire's beyond {COST_RTOL} relative")
 
 
-def peer_queries(csr, peers: dict[str, tuple[object, float]], pairs: list[tuple[int, int]], *,
+def peer_queries(csr, peers: dict[str, tuple[Any, float]], pairs: list[tuple[int, int]], *,
                  landmarks=None, reps: int = 3) -> dict[str, dict[str, float]]:
     """Median query seconds per library: ``{"p2p": {...}, "p2p_alt": {...}, "one_to_all": {...}}``
     over ``pairs`` (one-to-all from their sources; ``p2p_alt``: geofire with 8 ALT landmarks on
@@ -226,7 +227,7 @@ def peer_queries(csr, peers: dict[str, tuple[object, float]], pairs: list[tuple[
             "one_to_all": {k: med(v) for k, v in ota.items()}}
 
 
-def _peer_rows(csr, build_s: float, peers: dict[str, tuple[object, float]], q: dict[str, dict[str, float]],
+def _peer_rows(csr, build_s: float, peers: dict[str, tuple[Any, float]], q: dict[str, dict[str, float]],
                td_s: float, n_pairs: int) -> list[dict]:
     size = f"{csr.n_nodes} nodes, {csr.n_slots} arcs"
     rows: list[dict] = []
@@ -266,7 +267,8 @@ def _random_pairs(csr, k: int, seed: int = 1) -> list[tuple[int, int]]:
     """``k`` random (source, target) pairs in the largest component."""
     rng = np.random.default_rng(seed)
     cand = np.flatnonzero(csr.component == np.bincount(csr.component).argmax())
-    return [tuple(int(t) for t in rng.choice(cand, 2, replace=False)) for _ in range(k)]
+    pairs = [rng.choice(cand, 2, replace=False) for _ in range(k)]
+    return [(int(a), int(b)) for a, b in pairs]
 
 
 def scaling(sides: list[int], n_pairs: int, figure: Path) -> list[dict]:
