@@ -253,9 +253,9 @@ def cases(quick: bool, repeat: int | None = None) -> list[dict[str, Any]]:
 # ---- scaling ------------------------------------------------------------------------------------
 
 
-def _crops(folder: Path, steps: int = 7) -> list[tuple[Path, int]]:
-    """Andorra cropped to boxes around its centre, from ~1 % of its area to all of it, with
-    the number of road ways (geofire's classes) in each crop."""
+def _crops(folder: Path, steps: int = 8) -> list[tuple[Path, int]]:
+    """Andorra cropped to boxes around its centre, from ~1 % of its area to all of it (ways
+    whole, relations left out), with the number of road ways (geofire's classes) in each."""
     import pyogrio
     from pyrosm import OSM
 
@@ -267,12 +267,13 @@ def _crops(folder: Path, steps: int = 7) -> list[tuple[Path, int]]:
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
     out = []
     for k in range(steps):
-        f = 0.06 * (1 / 0.06) ** (k / (steps - 1))  # half-side fraction, 6 % .. 100 %
+        f = 0.09 * (1 / 0.09) ** (k / (steps - 1))  # half-side fraction, 9 % .. 100 %
         if k == steps - 1:
             path = src
         else:
             bbox = [cx - f * (cx - x0), cy - f * (cy - y0), cx + f * (x1 - cx), cy + f * (y1 - cy)]
-            path = Path(OSM(str(src), bounding_box=bbox).to_pbf(str(folder / f"andorra_{k}.osm.pbf")))
+            crop = OSM(str(src), bounding_box=bbox).to_pbf(str(folder / f"andorra_{k}.osm.pbf"), keep_relations=False)
+            path = Path(crop)
         df = pyogrio.read_dataframe(str(path), layer="lines", columns=["highway"], read_geometry=False)
         out.append((path, int(df["highway"].isin(DEFAULT_HIGHWAY_TYPES).sum())))
     return out

@@ -913,10 +913,11 @@ def _add_chains(G: nx.MultiDiGraph, topo: _Topology, chains: list[tuple[list[int
     flat = np.fromiter((v for vs, _ in chains for v in vs), dtype=np.int64, count=int(n_vert.sum()))
     lines = shapely.linestrings(topo.vxy[flat], indices=np.repeat(np.arange(len(chains)), n_vert))
     lengths = shapely.length(lines).tolist()
+    back = shapely.reverse(lines)
     seg_feat = topo.seg_feat.tolist()
     seg_a = topo.a.tolist()
     static: dict[int, dict[str, Any]] = {}
-    for (vs, ss), line, length in zip(chains, lines, lengths, strict=True):
+    for (vs, ss), line, line_back, length in zip(chains, lines, back, lengths, strict=True):
         f = seg_feat[ss[0]]
         base = _edge_attributes(attrs, f, [seg_feat[s] for s in ss], length, speeds, static)
         n_u, n_v = node_id[vs[0]], node_id[vs[-1]]
@@ -925,13 +926,13 @@ def _add_chains(G: nx.MultiDiGraph, topo: _Topology, chains: list[tuple[list[int
         ow = attrs["oneway"][f]
         if ow == 0:
             G.add_edge(n_u, n_v, geometry=line, reversed=False, **base)
-            G.add_edge(n_v, n_u, geometry=shapely.reverse(line), reversed=True, **base)
+            G.add_edge(n_v, n_u, geometry=line_back, reversed=True, **base)
         # one-way: along the chain when its direction (that of its first segment's digitising)
         # agrees with the one-way direction
         elif (ow == 1) == (seg_a[ss[0]] == vs[0]):
             G.add_edge(n_u, n_v, geometry=line, reversed=False, **base)
         else:
-            G.add_edge(n_v, n_u, geometry=shapely.reverse(line), reversed=False, **base)
+            G.add_edge(n_v, n_u, geometry=line_back, reversed=False, **base)
     nx.set_node_attributes(G, street_count, "street_count")
     return float(sum(lengths)) / 1000.0
 
