@@ -42,6 +42,8 @@ def cluster(tmp_path_factory):
     with dask_cluster(tmp_path_factory.mktemp("cluster"), 2, env=WorkerSettings().env()) as c:
         with Client(c.address, timeout=30) as client:
             c.worker_pids = set(client.run(os.getpid).values())
+            # geofire's worker config reached them: no malloc trim setting (it slows torch down)
+            assert set(client.run(os.environ.get, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
         yield c
     assert all(p.poll() is not None for p in c.processes)  # torn down, the workers' own processes too
     end = time.monotonic() + 10

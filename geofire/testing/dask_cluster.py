@@ -22,6 +22,9 @@ import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+from geofire.workflow.executors import WORKER_DASK_CONFIG
 
 __all__ = ["DaskCluster", "dask_cluster"]
 
@@ -76,9 +79,22 @@ def _read_scheduler_file(cluster: DaskCluster, timeout_s: float) -> str:
     raise TimeoutError(f"no scheduler file after {timeout_s} s:\n{cluster.log_tail()}")
 
 
+def _nested(dotted: Mapping[str, Any]) -> dict[str, Any]:
+    """``{"a.b.c": 1}`` -> ``{"a": {"b": {"c": 1}}}`` (a Dask config file's shape)."""
+    out: dict[str, Any] = {}
+    for key, value in dotted.items():
+        *path, last = key.split(".")
+        node = out
+        for part in path:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return out
+
+
 @contextlib.contextmanager
 def dask_cluster(folder: str | os.PathLike[str], n_workers: int = 2, *, env: Mapping[str, str] | None = None,
-                 timeout_s: float = 90.0, grace_s: float = 15.0) -> Iterator[DaskCluster]:
+                 config: Mapping[str, Any] | None = None, timeout_s: float = 90.0,
+                 grace_s: float = 15.0) -> Iterator[DaskCluster]:
     """Start ``dask scheduler`` and ``n_workers`` ``dask worker`` processes (one thread each),
     wait until every worker has joined, yield the cluster, then stop them all.
 
@@ -90,6 +106,10 @@ def dask_cluster(folder: str | os.PathLike[str], n_workers: int = 2, *, env: Map
         Worker processes, each ``--nworkers 1 --nthreads 1``.
     env
         Extra environment of the processes (e.g. thread limits); the rest is this process's.
+    config
+        Dask settings of the processes, dotted keys (default
+        :data:`geofire.workflow.executors.WORKER_DASK_CONFIG`), written to a config file that
+        ``DASK_CONFIG`` names, as an operator would.
     timeout_s
         Most seconds to wait for the scheduler file and for the workers to join.
     grace_s
@@ -116,7 +136,9 @@ def dask_cluster(folder: str | os.PathLike[str], n_workers: int = 2, *, env: Map
     cluster = DaskCluster(address="", scheduler_file=root / "scheduler.json")
     cluster.scheduler_file.unlink(missing_ok=True)
     dask = _dask_cli()
-    penv = {**os.environ, **(env or {})}
+    config_file = root / "dask-config.yaml"
+    config_file.write_text(json.dumps(_nested(WORKER_DASK_CONFIG if config is None else config)))  # JSON is YAML
+    penv = {**os.environ, **(env or {}), "DASK_CONFIG": os.fspath(config_file)}
 
     def start(args: list[str], name: str) -> None:
         log = root / f"{name}.log"

@@ -15,6 +15,10 @@ anything is submitted. One failing AOI is reported in its summary and never stop
 A full or read-only disk or a permission denied, on a worker or here, is reported as the CLI
 reports it for one run (the path and what to do; ``error_kind`` ``"environment"``, exit 2),
 never as a crash.
+
+Inside one AOI task the steps fan their own parts out to the same cluster with
+:func:`geofire.parallel.iter_tasks` / :func:`~geofire.parallel.map_tasks` (re-exported here):
+the road inference sends one task per strip of tiles.
 """
 
 from __future__ import annotations
@@ -36,7 +40,7 @@ from geofire.errors import ConfigError, GeofireError, environment_error
 from geofire.parallel import iter_tasks, map_tasks
 
 __all__ = ["RunSummary", "WorkerSettings", "run_many", "local_cluster", "apply_worker_settings", "map_tasks",
-           "iter_tasks"]
+           "iter_tasks", "WORKER_DASK_CONFIG"]
 
 log = logging.getLogger(__name__)
 
@@ -154,6 +158,14 @@ def _failed(summary: RunSummary, exc: BaseException, trace: str = "") -> None:
         summary.error, summary.error_kind = f"{type(exc).__name__}: {exc}" + (f"\n{trace}" if trace else ""), "crash"
 
 
+#: Dask settings for geofire's worker processes (dotted keys, as ``dask.config.set`` takes them).
+#: Dask's nanny puts ``MALLOC_TRIM_THRESHOLD_=65536`` into every worker it starts, so that freed
+#: memory goes back to the system at once; but any explicit glibc malloc setting also turns off
+#: glibc's adaptive mmap threshold, and every large torch / numpy buffer is then mapped and
+#: page-faulted afresh: road inference measured 1.3x slower per strip. ``None`` leaves it unset.
+WORKER_DASK_CONFIG: dict[str, Any] = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
+
 def local_cluster(n_workers: int = 2, settings: WorkerSettings | None = None, **kwargs: Any) -> Any:
     """A :class:`distributed.LocalCluster` set up for geofire: spawned worker processes with
     one thread each, the per-worker limits of ``settings`` in their environment from the start,
@@ -162,7 +174,7 @@ def local_cluster(n_workers: int = 2, settings: WorkerSettings | None = None, **
     from distributed import LocalCluster
 
     s = settings or WorkerSettings()
-    dask.config.set({"distributed.worker.multiprocessing-method": "spawn"})
+    dask.config.set({"distributed.worker.multiprocessing-method": "spawn", **WORKER_DASK_CONFIG})
     # the scheduler's HTTP endpoint on a free localhost port: no fixed 8787 to collide with
     opts: dict[str, Any] = dict(n_workers=n_workers, threads_per_worker=1, processes=True,
                                 dashboard_address="127.0.0.1:0", silence_logs=logging.WARNING, env=s.env())
