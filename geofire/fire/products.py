@@ -12,7 +12,9 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -426,8 +428,9 @@ def _write_blocks(stack_path: Path, masks_path: Path | None, plan: _Plan, params
             finally:
                 if mds is not None:
                     mds.close()
-        for w in writers.values():
-            w.close()
+        # the COG conversions in parallel: GDAL reads, computes overviews and compresses without the GIL
+        with ThreadPoolExecutor(max_workers=max(1, min(len(writers), os.cpu_count() or 1))) as pool:
+            list(pool.map(BlockWriter.close, writers.values()))
     except BaseException:
         for w in writers.values():
             w.abort()
