@@ -27,7 +27,7 @@ LAYERS = ["geofire.cli", "geofire.workflow", "geofire.stages", "geofire.export",
           "geofire.spread", "geofire.roads", "geofire.fire", "geofire.sentinel2"]
 #: The geo core every layer builds on; it imports none of the layers.
 CORE = ["geofire.config", "geofire.errors", "geofire.grid", "geofire.aoi", "geofire.products", "geofire.layers",
-        "geofire.jsonio", "geofire.vectors", "geofire.heap"]
+        "geofire.jsonio", "geofire.vectors", "geofire.heap", "geofire.parallel"]
 
 
 def _modules() -> list[str]:
