@@ -173,7 +173,13 @@ class TrafficParams:
     sigma
         Krauss driver imperfection (0 = deterministic driving, SUMO's default is 0.5).
     reroute_period_s
-        How often each vehicle re-plans its way to the nearest open shelter, s.
+        How often each vehicle re-plans its way to the nearest open shelter on the current
+        travel times, s. A vehicle bound for a road the fire has closed re-routes when it
+        reaches a road leading into it, whatever the period. Re-planning is most of the
+        simulation's cost (SUMO's Dijkstra router takes about three quarters of it): every 5 min
+        instead of every minute halves the time of 10 000 vehicles on a 10 000-node network, but
+        drivers then spread more slowly over parallel roads as queues grow
+        (``docs/evacuation.md``).
     end_s
         End of the simulated window, s since the reference time.
     load_interval_s
@@ -778,7 +784,11 @@ def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSp
            "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
            "--seed", str(int(p.seed)), "--step-length", f"{p.step_s:g}", "--end", f"{p.end_s:g}",
            "--ignore-route-errors", "true", "--collision.action", "none",
-           "--weights.random-factor", f"{max(p.route_noise, 1.0):g}"]
+           "--weights.random-factor", f"{max(p.route_noise, 1.0):g}",
+           # the routers' travel times: the mean speed of each road over the last 3 minutes,
+           # sampled every 10 s (SUMO's default, every road every second, took a fifth more CPU
+           # time for 1 000 vehicles on 2 500 nodes, with the same outcome)
+           "--device.rerouting.adaptation-interval", "10", "--device.rerouting.adaptation-steps", "18"]
     traci.start(cmd)
     run = _Run(traci, net, trips, sinks, _read_connections(d / "net.net.xml"), p.step_s)
     try:
