@@ -2,7 +2,11 @@
 """Export benchmarks: the RFC 7946 writer against GDAL's GeoJSON driver (RFC7946=YES), the
 styled GeoPackage against a plain pyogrio write, and a whole export of the fixture run folder.
 
-    python benchmarks/bench_export.py [--quick]
+    python benchmarks/bench_export.py [--quick] [--scaling]
+
+``--scaling`` times both writers and their GDAL peers on 1 000 ... 30 000 polygons, fits the
+exponent of seconds against features (log-log least squares) and draws
+``docs/img/benchmarks/export.png``.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _scaling import FIGURES, loglog_figure
 from _timing import best_of
 
 
@@ -68,6 +73,39 @@ def cases(quick: bool) -> list[dict[str, Any]]:
     return rows
 
 
+def scaling(sizes: list[int], figure: Path = FIGURES / "export.png") -> dict[str, float]:
+    """Best-of-2 seconds of each writer per feature count; writes the log-log figure, returns the exponents."""
+    import pyogrio
+
+    from geofire.export.geojson import write_geojson
+    from geofire.export.gpkg import write_styled_gpkg
+    from geofire.export.styles import vector_style
+
+    writers: dict[str, Any] = {
+        "geofire GeoJSON (incl. validation)": lambda g, d: write_geojson(g, d / "a.geojson"),
+        "GDAL GeoJSON RFC7946=YES": lambda g, d: pyogrio.write_dataframe(
+            g.to_crs(4326), d / "b.geojson", driver="GeoJSON",
+            layer_options={"RFC7946": "YES", "COORDINATE_PRECISION": 7}),
+        "geofire styled GeoPackage": lambda g, d: write_styled_gpkg(
+            d / "s.gpkg", {"iso": g}, {"iso": vector_style("fire_isochrones", g)}),
+        "pyogrio GPKG, no style": lambda g, d: pyogrio.write_dataframe(g, d / "p.gpkg", layer="iso", driver="GPKG"),
+    }
+    series: dict[str, tuple[list[float], list[float]]] = {name: ([], []) for name in writers}
+    for n in sizes:
+        gdf = _polygons(n)
+        with tempfile.TemporaryDirectory() as td:
+            for name, write in writers.items():
+                sec = best_of(lambda w=write, g=gdf: w(g, Path(td)), 2)
+                series[name][0].append(n)
+                series[name][1].append(sec)
+                print(f"{n:7d} features  {name:36s} {sec:8.4f} s", flush=True)
+    return loglog_figure(figure, series, xlabel="polygons written (33 vertices each)",
+                         title="Export writers against GDAL (best of 2; fitted exponent in the legend)")
+
+
 if __name__ == "__main__":
+    if "--scaling" in sys.argv:
+        scaling([1_000, 3_000, 10_000, 30_000])
+        sys.exit(0)
     for row in cases("--quick" in sys.argv):
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
