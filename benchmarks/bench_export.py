@@ -2,11 +2,12 @@
 """Export benchmarks: the RFC 7946 writer against GDAL's GeoJSON driver (RFC7946=YES), the
 styled GeoPackage against a plain pyogrio write, and a whole export of the fixture run folder.
 
-    python benchmarks/bench_export.py [--quick] [--scaling]
+    python benchmarks/bench_export.py [--quick] [--scaling] [--share RUN_DIR ...]
 
 ``--scaling`` times both writers and their GDAL peers on 1 000 ... 30 000 polygons, fits the
 exponent of seconds against features (log-log least squares) and draws
-``docs/img/benchmarks/export.png``.
+``docs/img/benchmarks/export.png``. ``--share`` prints each run folder's step seconds (from its
+``manifest.json``) and the export step's share of the steps' total.
 """
 
 from __future__ import annotations
@@ -103,7 +104,28 @@ def scaling(sizes: list[int], figure: Path = FIGURES / "export.png") -> dict[str
                          title="Export writers against GDAL (best of 2; fitted exponent in the legend)")
 
 
+def export_share(run_dir: Path) -> dict[str, Any]:
+    """Step -> seconds of one run folder (its ``manifest.json``) and the export step's share of their sum."""
+    import json
+
+    manifest = run_dir / "manifest.json"
+    if not manifest.is_file():
+        raise FileNotFoundError(f"{run_dir} is not a run folder (no manifest.json)")
+    m = json.loads(manifest.read_text())
+    steps = {s["name"]: float(s["seconds"]) for s in m["steps"] if s["status"] == "ran"}
+    total = sum(steps.values())
+    if "export" not in steps or total <= 0:
+        raise ValueError(f"{run_dir}: no export step ran")
+    return {"run": m["name"], "steps": steps, "total_s": total, "export_share": steps["export"] / total}
+
+
 if __name__ == "__main__":
+    if "--share" in sys.argv:
+        for folder in sys.argv[sys.argv.index("--share") + 1:]:
+            r = export_share(Path(folder))
+            steps = "  ".join(f"{k}={v:.2f}" for k, v in r["steps"].items())
+            print(f"{r['run']}: {steps}  total={r['total_s']:.2f}  export share={r['export_share']:.1%}")
+        sys.exit(0)
     if "--scaling" in sys.argv:
         scaling([1_000, 3_000, 10_000, 30_000])
         sys.exit(0)

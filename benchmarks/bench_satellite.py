@@ -24,7 +24,11 @@ native resolution with rasterio, in a fresh process); both use the same ``GDAL_N
 (``--threads``, default: the machine's cores). Its ratio is ``decode_s / geofire_s``; the
 product target is geofire within 1.5x the decode (``target_ratio`` >= 1 meets it).
 
-    python benchmarks/bench_satellite.py [--quick] [--size N] [--case folder|safe|all]
+``--scaling`` runs the folder case at 512, 1024, 2048 and 4096 px sides (``--sizes`` overrides),
+fits the exponent of seconds against pixels (log-log least squares) for geofire and the naive
+pipeline (where it fits in memory) and draws ``docs/img/benchmarks/satellite.png``.
+
+    python benchmarks/bench_satellite.py [--quick] [--size N] [--case folder|safe|all] [--scaling]
 """
 
 from __future__ import annotations
@@ -296,6 +300,27 @@ def bench_safe(size: int, *, scene_dir: Path | None = None, threads: int | None 
         shutil.rmtree(work, ignore_errors=True)
 
 
+def scaling(sizes: list[int], figure: Path) -> list[dict[str, Any]]:
+    """The folder case per tile side; seconds of both pipelines against pixels, log-log figure."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _scaling import loglog_figure
+
+    rows: list[dict[str, Any]] = []
+    series: dict[str, tuple[list[float], list[float]]] = {"geofire (1024-px blocks)": ([], []),
+                                                          "naive whole-array numpy": ([], [])}
+    for size in sizes:
+        row = bench(size)[0]
+        rows.append(row)
+        print("  ".join(f"{k}={v}" for k, v in row.items()), flush=True)
+        for label, key in zip(series, ("geofire_s", "baseline_s"), strict=True):
+            if row.get(key) is not None:
+                series[label][0].append(size * size)
+                series[label][1].append(row[key])
+    loglog_figure(figure, series, xlabel="pixels (10 m grid, 12 bands)",
+                  title="Sentinel-2 ingest + fire products, folder of GeoTIFFs (fitted exponent in the legend)")
+    return rows
+
+
 def cases(quick: bool) -> list[dict[str, Any]]:
     size = QUICK_SIZE if quick else FULL_SIZE
     return bench(size) + bench_safe(size)
@@ -312,7 +337,14 @@ if __name__ == "__main__":
     ap.add_argument("--threads", type=int, help="GDAL_NUM_THREADS of the .SAFE case (default: the machine's cores)")
     ap.add_argument("--profile", action="store_true",
                     help="profile geofire on the .SAFE scene in this process (cProfile) instead of timing")
+    ap.add_argument("--scaling", action="store_true",
+                    help="folder case at several sides vs naive; writes docs/img/benchmarks/satellite.png and stops")
+    ap.add_argument("--sizes", type=int, nargs="*", help="tile sides of --scaling")
     args = ap.parse_args()
+    if args.scaling:
+        scaling(args.sizes or [512, 1024, 2048, 4096],
+                Path(__file__).resolve().parents[1] / "docs" / "img" / "benchmarks" / "satellite.png")
+        sys.exit(0)
     size = args.size or (QUICK_SIZE if args.quick else FULL_SIZE)
     if args.profile:
         import cProfile

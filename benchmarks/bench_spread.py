@@ -14,7 +14,10 @@ The peer, pyretechnics (PyPI, pins numpy<2), runs in its own venv
 ``benchmarks/.venv-pyretechnics``; the script creates it when missing (``python3.11 -m venv``
 + ``pip install pyretechnics``) and skips the peer with a message when that fails.
 
-Run: ``python benchmarks/bench_spread.py [--quick] [--sizes 2000 5000] [--peer-timeout 1800]``.
+``--scaling`` times both models on N = 250 ... 1000 (``--sizes`` overrides), fits the exponent of
+seconds against burned cells (log-log least squares) and draws ``docs/img/benchmarks/fire_spread.png``.
+
+Run: ``python benchmarks/bench_spread.py [--quick] [--sizes 2000 5000] [--peer-timeout 1800] [--scaling]``.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from _scaling import FIGURES, loglog_figure
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
@@ -189,14 +193,45 @@ def cases(quick: bool, sizes: list[int] | None = None, peer_timeout: float = 180
     return rows
 
 
+def scaling(sizes: list[int], peer_timeout: float, figure: Path) -> list[dict]:
+    """Seconds of each model per grid size against the cells burned by 6 h; writes the log-log figure."""
+    peer_py = ensure_peer_venv()
+    models = [("geofire", sys.executable, GEOFIRE_CHILD)] + ([("pyretechnics", str(peer_py), PEER_CHILD)]
+                                                             if peer_py is not None else [])
+    rows = []
+    series: dict[str, tuple[list[float], list[float]]] = {name: ([], []) for name, _, _ in models}
+    for n in sizes:
+        cell = DOMAIN_M / n
+        for name, python, code in models:
+            info, arrival, err = _child(python, code, n, cell, timeout=peer_timeout)
+            if info is None or arrival is None:
+                print(f"{name} {n}x{n} skipped: {err}", flush=True)
+                continue
+            burned = int((np.isfinite(arrival) & (arrival <= HORIZON_MIN)).sum())
+            rows.append({"model": name, "n": n, "grid_cells": n * n, "burned_cells": burned,
+                         "seconds": round(info["seconds"], 4), "peak_rss_mb": round(info["peak_rss_mb"], 1)})
+            series[name][0].append(burned)
+            series[name][1].append(info["seconds"])
+            print(json.dumps(rows[-1]), flush=True)
+    loglog_figure(figure, series, xlabel="cells burned by 6 h",
+                  title="Fire spread, 6 h on uniform GR2, 10 km domain (one thread; fitted exponent in the legend)")
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="one 500x500 case")
     ap.add_argument("--sizes", type=int, nargs="*", help="grid sizes N (N x N)")
     ap.add_argument("--peer-timeout", type=float, default=1800.0, help="seconds allowed to pyretechnics per case")
     ap.add_argument("--json", help="write the rows to this file")
+    ap.add_argument("--scaling", action="store_true",
+                    help="seconds vs burned cells for both models; writes the figure and stops")
+    ap.add_argument("--figure", type=Path, default=FIGURES / "fire_spread.png")
     args = ap.parse_args(argv)
-    rows = cases(args.quick, args.sizes, args.peer_timeout)
+    if args.scaling:
+        rows = scaling(args.sizes or [250, 400, 630, 1000], args.peer_timeout, args.figure)
+    else:
+        rows = cases(args.quick, args.sizes, args.peer_timeout)
     for r in rows:
         print(json.dumps(r))
     if args.json:
