@@ -214,7 +214,7 @@ def scaling(sizes: list[int], peer_timeout: float, figure: Path) -> list[dict]:
             series[name][1].append(info["seconds"])
             print(json.dumps(rows[-1]), flush=True)
     loglog_figure(figure, series, xlabel="cells burned by 6 h",
-                  title="Fire spread, 6 h on uniform GR2, 10 km domain (one thread; fitted exponent in the legend)")
+                  title="Fire spread, 6 h, uniform GR2, 10 km domain, one thread")
     return rows
 
 
@@ -232,8 +232,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = scaling(args.sizes or [250, 400, 630, 1000], args.peer_timeout, args.figure)
     else:
         rows = cases(args.quick, args.sizes, args.peer_timeout)
-    for r in rows:
-        print(json.dumps(r))
+        for r in rows:
+            print(json.dumps(r))
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
     return 0
