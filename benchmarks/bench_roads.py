@@ -6,16 +6,33 @@ Cases (``--quick``: smaller images):
   (tile 512, overlap 64, batch 4) of a random 3-band ortho, megapixels per second in
   ``mp_per_s``; baseline: one untiled forward pass over the same image (the reference
   ``test.py`` way, memory-bound on big orthos), or for TTA the same run without TTA;
+* ``lite_vs_torch`` / ``dlinknet34_vs_torch``: the same tiled inference on 2 torch threads
+  against plain torch over the same tiles (a loop of ``model(batch)`` under
+  ``torch.inference_mode()``, tiles cut and normalised beforehand: the framework's limit);
+  ``overhead`` = geofire time / plain time (1.0: geofire adds nothing);
+* ``ortho_infer_rss``: :func:`predict_raster` with the bundled model on a synthetic 3-band
+  tiled, deflated GeoTIFF 8000 (quick) or 20000 (full) pixels wide, at two heights (a
+  tenth and three tenths of the width: the bundled model runs at ~0.5 MPix/s on 2 loaded
+  cores, a square 20000^2 ortho would take a quarter of an hour), each in a fresh process:
+  peak RSS in MB, the same at both heights when memory does not grow with the ortho's
+  height;
+* ``road_graph_rss``: the road-graph step's mask -> graph (:func:`mask_on_metric_grid` +
+  :func:`mask_to_graph`) on a road-grid mask GeoTIFF (8000^2 quick, 20000^2 full), in a fresh
+  process: peak RSS in MB;
 * ``mask_to_graph``: a road-grid mask (8192^2 px full, 2048^2 quick) -> cleaned graph, vs
   scikit-image ``skeletonize`` alone (a lower bound: thinning is the first step).
 
-Torch uses the threads torch chooses (set ``OMP_NUM_THREADS`` to pin).
+Except where a case says 2 threads, torch uses the threads torch chooses (set
+``OMP_NUM_THREADS`` to pin).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -57,6 +74,149 @@ def _infer_cases(quick: bool) -> list[dict]:
             rows.append({"name": "dlinknet34_infer_tta", "size": f"{small.shape[1]}x{small.shape[2]}",
                          "geofire_s": gt, "baseline": "same without TTA", "baseline_s": gn, "ratio": gn / gt,
                          "mp_per_s": mps / gt, "threads": torch.get_num_threads()})
+    return rows
+
+
+def _torch_limit_cases(quick: bool) -> list[dict]:
+    """geofire's tiled inference against plain torch over the same tiles, 2 threads."""
+    import torch
+
+    from geofire.roads.checkpoints import load_model
+    from geofire.roads.infer import TorchPredictor, _pad_tile, _tiling, predict_array
+    from geofire.roads.networks import build_model
+
+    tile, overlap, batch = 512, 64, 4
+    side = (tile - overlap) * (2 if quick else 4) + overlap  # a whole number of strides
+    rng = np.random.default_rng(1)
+    img = rng.uniform(0, 255, (3, side, side)).astype(np.float32)
+    rows0, cols0, _ = _tiling((side, side), tile, overlap)
+    tiles = [_pad_tile(img[:, r0:r0 + tile, c0:c0 + tile], tile) for r0 in rows0 for c0 in cols0]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    rows = []
+    try:
+        for name, model in (("lite_vs_torch", load_model("bundled")),
+                            ("dlinknet34_vs_torch", build_model("dlinknet34").eval())):  # random weights
+            pred = TorchPredictor(model, batch_size=batch)
+            # normalised up front, like geofire's predictor does, so only the forward passes are timed
+            xs = [torch.from_numpy(np.stack(tiles[i:i + batch])) / 255.0 * 3.2 - 1.6
+                  for i in range(0, len(tiles), batch)]
+
+            def plain(m: torch.nn.Module = model, xs: list = xs) -> None:
+                with torch.inference_mode():
+                    for x in xs:
+                        torch.sigmoid(m(x))
+
+            plain()  # warm-up (first-call allocations)
+            # interleaved, best of each: the machine's load moves both alike
+            b = g = float("inf")
+            for _ in range(3 if name.startswith("lite") else 2):
+                b = min(b, best_of(plain))
+                g = min(g, best_of(lambda p=pred: predict_array(img, p, tile=tile, overlap=overlap)))
+            rows.append({"name": name, "size": f"{side}x{side} ({len(tiles)} tiles of {tile})", "geofire_s": g,
+                         "baseline": "plain torch, same tiles", "baseline_s": b, "ratio": b / g,
+                         "overhead": g / b, "mp_per_s": side * side / 1e6 / g,
+                         "plain_mp_per_s": side * side / 1e6 / b, "threads": 2})
+    finally:
+        torch.set_num_threads(threads)
+    return rows
+
+
+def _write_ortho(path: Path, height: int, width: int) -> None:
+    """A synthetic 3-band uint8 ortho, tiled and deflated, written strip by strip."""
+    import rasterio
+    from rasterio.transform import from_origin
+    from rasterio.windows import Window
+
+    rng = np.random.default_rng(0)
+    prof = {"driver": "GTiff", "width": width, "height": height, "count": 3, "dtype": "uint8",
+            "crs": "EPSG:32631", "transform": from_origin(500000, 5000000, 0.1, 0.1), "tiled": True,
+            "blockxsize": 256, "blockysize": 256, "compress": "deflate", "BIGTIFF": "IF_SAFER"}
+    x = np.arange(width)
+    with rasterio.open(path, "w", **prof) as ds:
+        for r0 in range(0, height, 1024):
+            n = min(1024, height - r0)
+            y = np.arange(r0, r0 + n)[:, None]
+            base = (96 + 64 * np.sin(x / 97.0) * np.cos(y / 61.0)).astype(np.uint8)
+            a = np.stack([base + rng.integers(0, 16, base.shape, dtype=np.uint8) for _ in range(3)])
+            ds.write(a, window=Window(0, r0, width, n))
+
+
+def _hwm_mb() -> float:
+    """Peak RSS of this process, MB (``VmHWM``: unlike ``ru_maxrss``, not inherited from the
+    parent across ``fork`` + ``exec``)."""
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmHWM")) / 1024
+
+
+def _child(kind: str, path: str) -> None:
+    """Run one memory case in this (fresh) process and print its peak RSS as JSON."""
+    import time
+
+    import torch
+
+    torch.set_num_threads(2)
+    t = time.perf_counter()
+    if kind == "infer":
+        from geofire.roads.checkpoints import load_predictor
+        from geofire.roads.infer import predict_raster
+
+        pred = load_predictor("bundled", device="cpu")
+        base = _hwm_mb()
+        t = time.perf_counter()
+        out = Path(path).with_name("prob.tif")
+        predict_raster(path, pred, out, mask_path=out.with_name("mask.tif"))
+    else:
+        from geofire.roads.pipeline import mask_on_metric_grid
+        from geofire.roads.skeleton import mask_to_graph
+
+        base = _hwm_mb()
+        t = time.perf_counter()
+        m, grid = mask_on_metric_grid(path, "EPSG:32631")
+        G = mask_to_graph(m, grid)
+        base = {"base": base, "nodes": G.number_of_nodes()}
+    peak = _hwm_mb()
+    print(json.dumps({"peak_mb": peak, "base": base, "s": time.perf_counter() - t}))
+
+
+def _in_child(kind: str, path: Path) -> dict:
+    r = subprocess.run([sys.executable, __file__, "--child", kind, str(path)], capture_output=True, text=True,
+                       check=True)
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def _memory_cases(quick: bool) -> list[dict]:
+    import rasterio
+    from rasterio.transform import from_origin
+
+    side = 8000 if quick else 20000
+    rows = []
+    with tempfile.TemporaryDirectory() as td:
+        runs = {}
+        for h in (side // 10, 3 * side // 10):
+            p = Path(td) / "ortho.tif"
+            _write_ortho(p, h, side)
+            runs[h] = _in_child("infer", p)
+            for f in Path(td).iterdir():
+                f.unlink()
+        (hs, small), (hb, big) = sorted(runs.items())
+        rows.append({"name": "ortho_infer_rss", "size": f"{hb}x{side}", "geofire_s": big["s"],
+                     "baseline": f"same at {hs}x{side}", "baseline_s": small["s"],
+                     "ratio": small["s"] / big["s"], "peak_rss_mb": round(big["peak_mb"]),
+                     "peak_rss_short_mb": round(small["peak_mb"]), "rss_after_model_load_mb": round(big["base"]),
+                     "mp_per_s": hb * side / 1e6 / big["s"], "threads": 2})
+
+        p = Path(td) / "mask.tif"
+        prof = {"driver": "GTiff", "width": side, "height": side, "count": 1, "dtype": "uint8", "nodata": 255,
+                "crs": "EPSG:32631", "transform": from_origin(500000, 5000000, 0.5, 0.5), "tiled": True,
+                "compress": "deflate"}
+        with rasterio.open(p, "w", **prof) as ds:
+            ds.write(road_grid_mask(side), 1)
+        r = _in_child("graph", p)
+        rows.append({"name": "road_graph_rss", "size": f"{side}x{side}", "geofire_s": r["s"],
+                     "baseline": "mask bytes (uint8, whole)", "baseline_s": None, "ratio": None,
+                     "peak_rss_mb": round(r["peak_mb"]), "mask_mb": round(side * side / 2**20),
+                     "rss_after_imports_mb": round(r["base"]["base"]), "nodes": r["base"]["nodes"]})
     return rows
 
 
@@ -104,13 +264,17 @@ def _graph_cases(quick: bool) -> list[dict]:
 
 
 def cases(quick: bool) -> list[dict]:
-    return _infer_cases(quick) + _graph_cases(quick)
+    return _torch_limit_cases(quick) + _memory_cases(quick) + _infer_cases(quick) + _graph_cases(quick)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--child", nargs=2, metavar=("KIND", "PATH"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.child:
+        _child(*args.child)
+        return 0
     for row in cases(args.quick):
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
     return 0

@@ -40,6 +40,10 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: GDAL block cache while an ortho is predicted, MB. GDAL's default (5 % of RAM) keeps the
+#: written probability and mask blocks, so memory would grow with the ortho up to that share.
+GDAL_CACHE_MB = 256
+
 Predictor = Callable[[np.ndarray], np.ndarray]
 
 
@@ -350,6 +354,9 @@ def predict_raster(
     blends the strips in order and writes the rasters window by window, so the bytes written
     are those of a serial run with one torch thread (a network's output changes in the last
     bits with the thread count), and memory stays bounded as in a serial run.
+
+    Memory: a rolling buffer of ``tile`` rows (O(tile x width)) and GDAL's block cache,
+    bounded to :data:`GDAL_CACHE_MB` during the call; it does not grow with the ortho's height.
     """
     import rasterio
     from rasterio.windows import Window
@@ -359,7 +366,7 @@ def predict_raster(
 
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"threshold must be in (0, 1), got {threshold}")
-    with open_raster(src) as ds:
+    with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB), open_raster(src) as ds:
         grid = GeoGrid.from_dataset(ds)
         if bands is None:
             n_in = getattr(getattr(predictor, "model", None), "in_channels", None)
