@@ -86,10 +86,13 @@ def _torch_limit_cases(quick: bool) -> list[dict]:
     from geofire.roads.networks import build_model
 
     tile, overlap, batch = 512, 64, 4
-    side = (tile - overlap) * (2 if quick else 4) + overlap  # a whole number of strides
+    # a whole number of strides; each strip (a row of tiles, geofire's unit of batching) holds
+    # whole batches, as on a real ortho's width: a strip of 2 tiles runs 2 batches of 2, which
+    # cost the bundled model 1.7x one batch of 4
+    hgt, side = ((tile - overlap) * k + overlap for k in ((2, 4) if quick else (4, 8)))
     rng = np.random.default_rng(1)
-    img = rng.uniform(0, 255, (3, side, side)).astype(np.float32)
-    rows0, cols0, _ = _tiling((side, side), tile, overlap)
+    img = rng.uniform(0, 255, (3, hgt, side)).astype(np.float32)
+    rows0, cols0, _ = _tiling((hgt, side), tile, overlap)
     tiles = [_pad_tile(img[:, r0:r0 + tile, c0:c0 + tile], tile) for r0 in rows0 for c0 in cols0]
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
@@ -113,10 +116,10 @@ def _torch_limit_cases(quick: bool) -> list[dict]:
             for _ in range(3 if name.startswith("lite") else 2):
                 b = min(b, best_of(plain))
                 g = min(g, best_of(lambda p=pred: predict_array(img, p, tile=tile, overlap=overlap)))
-            rows.append({"name": name, "size": f"{side}x{side} ({len(tiles)} tiles of {tile})", "geofire_s": g,
+            mp = hgt * side / 1e6
+            rows.append({"name": name, "size": f"{hgt}x{side} ({len(tiles)} tiles of {tile})", "geofire_s": g,
                          "baseline": "plain torch, same tiles", "baseline_s": b, "ratio": b / g,
-                         "overhead": g / b, "mp_per_s": side * side / 1e6 / g,
-                         "plain_mp_per_s": side * side / 1e6 / b, "threads": 2})
+                         "overhead": g / b, "mp_per_s": mp / g, "plain_mp_per_s": mp / b, "threads": 2})
     finally:
         torch.set_num_threads(threads)
     return rows
