@@ -181,3 +181,16 @@ def test_closing_times_are_stepped_down_never_later():
     for t in (0.0, 59.9, 60.0, 61.0, 3599.5):
         s = closing_times_stepped(_chain(close_s=t), 60.0).links[1].close_s
         assert t - 60.0 < s <= t and s % 60.0 == 0.0
+
+
+def test_a_vehicle_still_driving_at_the_end_is_travelling_not_caught_at_home():
+    """The vehicles left before the fire reached their road; at the end of the window they are
+    still on a long road the fire never reaches: travelling, not caught where they started."""
+    net = SimNetwork({"o": (0, 0), "a": (1000, 0), "b": (21000, 0), "d": (22000, 0)}, (
+        SimLink("in", "o", "a", 1000, V, 1, close_s=250.0, burn_s=300.0),
+        SimLink("mid", "a", "b", 20000, V, 1), SimLink("out", "b", "d", 1000, V, 1)))
+    trips = _trips(5)
+    res = simulate(net, trips, [SinkSpec("S", "d")], TrafficParams(end_s=600, closure_step_s=0))
+    _conserved(res, trips)
+    assert res.counts == {"safe": 0, "caught": 0, "travelling": 5}
+    assert not res.caught

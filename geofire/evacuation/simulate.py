@@ -504,6 +504,7 @@ class _Run:
         self.ci = self.bi = 0
         self.sinks = {SINK_PREFIX + s.id: s for s in sinks}
         self.arrived_at: dict[str, int] = {s.id: 0 for s in sinks}
+        self.departed: set[str] = set()  # left home: on the road, safe or caught there
         self.res.status = {t.id: "travelling" for t in trips}
         for t in trips:  # their own road is closed by the fire before they leave (never loaded)
             if close_of[t.origin] <= t.depart_s:
@@ -584,6 +585,7 @@ class _Run:
         if newly:  # a vehicle waiting for its first road is caught when that road burns
             self._catch_waiting(now)
             self._catch_held(now)
+        self.departed.update(t.simulation.getDepartedIDList())
         for v in t.simulation.getArrivedIDList():
             if self.res.status.get(v) == "travelling":  # passed its shelter's entry within one step
                 self.res.status[v] = "safe"
@@ -636,14 +638,16 @@ class _Run:
         return self.di >= len(self.due) or self.due[self.di][0] >= end_s
 
     def finish(self, end_s: float) -> None:
-        """Vehicles not on the road at the end whose home burns by ``end_s``: caught at home.
+        """Vehicles that never left whose home burns by ``end_s``: caught at home.
 
-        They are those held at home (no way out) and those due to leave after the window's end.
+        They are those held at home (no way out) and those due to leave after the window's end;
+        a vehicle still on the road at the end stays ``travelling`` wherever it started.
         The loop may stop before ``end_s`` once no vehicle is on the road or due: nothing else
         can happen to them then but their road burning.
         """
         for v, e in self.origin.items():
-            if self.res.status[v] == "travelling" and self.burn_of.get(e, math.inf) <= end_s:
+            if self.res.status[v] == "travelling" and v not in self.departed and \
+                    self.burn_of.get(e, math.inf) <= end_s:
                 self.res.status[v] = "caught"
                 self.res.caught[v] = (self.burn_of[e], e)
 
