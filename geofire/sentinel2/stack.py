@@ -16,6 +16,7 @@ import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rasterio.enums import Resampling
@@ -77,6 +78,18 @@ class Scene:
         return ok
 
 
+def _require_crs(ds: Any, ref: BandRef) -> None:
+    if ds.crs is None:
+        raise InputDataError(f"{ref.path}: the band file has no CRS/georeferencing; cannot place it on the grid")
+
+
+def _to_reflectance(dst: np.ndarray, ref: BandRef) -> None:
+    """DNs to reflectance in place with the band's offset and scale."""
+    if ref.offset != 0.0 or ref.scale != 1.0:
+        dst += np.float32(ref.offset)
+        dst /= np.float32(ref.scale)
+
+
 def read_band(ref: BandRef, grid: GeoGrid, *, resampling: Resampling = Resampling.bilinear,
               as_reflectance: bool = True, out: np.ndarray | None = None) -> np.ndarray:
     """One band onto ``grid`` (float32; NaN where no data)."""
@@ -87,9 +100,7 @@ def read_band(ref: BandRef, grid: GeoGrid, *, resampling: Resampling = Resamplin
     dst.fill(np.nan)
     try:
         with rasterio.Env(GDAL_PAM_ENABLED="NO"), open_raster(ref.path, sharing=False) as ds:
-            if ds.crs is None:
-                raise InputDataError(f"{ref.path}: the band file has no CRS/georeferencing; "
-                                     "cannot place it on the grid")
+            _require_crs(ds, ref)
             nodata = ref.nodata if ref.nodata is not None else ds.nodata
             reproject(
                 rasterio.band(ds, ref.index), dst,
@@ -99,9 +110,8 @@ def read_band(ref: BandRef, grid: GeoGrid, *, resampling: Resampling = Resamplin
             )
     except rasterio.errors.RasterioError as exc:
         raise InputDataError(f"{ref.path}: cannot read band {ref.index} ({exc})") from exc
-    if as_reflectance and (ref.offset != 0.0 or ref.scale != 1.0):
-        dst += np.float32(ref.offset)
-        dst /= np.float32(ref.scale)
+    if as_reflectance:
+        _to_reflectance(dst, ref)
     return dst
 
 
@@ -135,9 +145,7 @@ class BandReader:
         self._ds = open_raster(ref.path, sharing=False)
         try:
             ds = self._ds
-            if ds.crs is None:
-                raise InputDataError(f"{ref.path}: the band file has no CRS/georeferencing; "
-                                     "cannot place it on the grid")
+            _require_crs(ds, ref)
             self.nodata = ref.nodata if ref.nodata is not None else ds.nodata
             integer = np.dtype(ds.dtypes[ref.index - 1]).kind in "ui"  # NaN no data: left to the warper
             # rows per read: the file's block height (a JPEG 2000 tile), within reason for untiled files
@@ -173,9 +181,8 @@ class BandReader:
         except rasterio.errors.RasterioError as exc:
             raise InputDataError(f"{self.ref.path}: cannot read band {self.ref.index} ({exc})") from exc
         resample_aligned(src, sw, al, r0, c0, dst, bilinear=bilinear, nodata=self.nodata)
-        if self.as_reflectance and (self.ref.offset != 0.0 or self.ref.scale != 1.0):
-            dst += np.float32(self.ref.offset)
-            dst /= np.float32(self.ref.scale)
+        if self.as_reflectance:
+            _to_reflectance(dst, self.ref)
         return dst
 
     def _rows(self, sw: tuple[int, int, int, int]) -> np.ndarray:
