@@ -266,6 +266,65 @@ def _graph_cases(quick: bool) -> list[dict]:
              "baseline_s": b, "ratio": b / g, "nodes": G.number_of_nodes(), "edges": G.number_of_edges()}]
 
 
+def scaling(sides: list[int], figure: Path) -> list[dict]:
+    """Seconds and MPix/s of the bundled model per square image side, geofire's engine against
+    plain torch over the same batches of the same tiles (2 threads); writes the log-log figure.
+
+    Plain torch gets each strip's tiles cut, padded and normalised beforehand and batched as the
+    engine batches them (per strip, ``batch_size`` at a time), so the gap is the engine's own
+    work: cutting, padding, normalising and blending.
+    """
+    import torch
+    from _scaling import loglog_figure
+
+    from geofire.roads.checkpoints import load_model
+    from geofire.roads.infer import TorchPredictor, _pad_tile, _tiling, predict_array
+
+    tile, overlap, batch = 512, 64, 4
+    model = load_model("bundled")
+    pred = TorchPredictor(model, batch_size=batch)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    rows: list[dict] = []
+    series: dict[str, tuple[list[float], list[float]]] = {"geofire engine": ([], []), "plain torch": ([], [])}
+    try:
+        for side in sides:
+            img = np.random.default_rng(side).uniform(0, 255, (3, side, side)).astype(np.float32)
+            rows0, cols0, _ = _tiling((side, side), tile, overlap)
+            xs = []
+            for r0 in rows0:
+                strip = [_pad_tile(img[:, r0:r0 + tile, c0:c0 + tile], tile) for c0 in cols0]
+                xs += [torch.from_numpy(np.stack(strip[i:i + batch])) / 255.0 * 3.2 - 1.6
+                       for i in range(0, len(strip), batch)]
+
+            def plain(xs: list = xs) -> None:
+                with torch.inference_mode():
+                    for x in xs:
+                        torch.sigmoid(model(x))
+
+            plain()  # warm-up (first-call allocations at this batch shape)
+            # interleaved, best of each (one of each on the largest): the load moves both alike
+            b = g = float("inf")
+            for _ in range(2 if side * side <= 2048 * 2048 else 1):
+                b = min(b, best_of(plain))
+                g = min(g, best_of(lambda im=img: predict_array(im, pred, tile=tile, overlap=overlap)))
+            mp = side * side / 1e6
+            rows.append({"side": side, "mpix": round(mp, 3), "tiles": len(rows0) * len(cols0),
+                         "geofire_s": round(g, 3), "plain_s": round(b, 3), "geofire_mp_per_s": round(mp / g, 4),
+                         "plain_mp_per_s": round(mp / b, 4), "overhead": round(g / b, 3)})
+            series["geofire engine"][0].append(mp)
+            series["geofire engine"][1].append(g)
+            series["plain torch"][0].append(mp)
+            series["plain torch"][1].append(b)
+            print(json.dumps(rows[-1]), flush=True)
+            del xs, img
+    finally:
+        torch.set_num_threads(threads)
+    loglog_figure(figure, series, xlabel="image size (MPix)",
+                  title=f"Road inference, bundled model, tiles {tile} overlap {overlap}, batch {batch}, 2 threads")
+    return rows
+
+
 def cases(quick: bool) -> list[dict]:
     return _torch_limit_cases(quick) + _memory_cases(quick) + _infer_cases(quick) + _graph_cases(quick)
 
@@ -274,9 +333,17 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--child", nargs=2, metavar=("KIND", "PATH"), help=argparse.SUPPRESS)
+    ap.add_argument("--scaling", action="store_true",
+                    help="inference seconds vs image size, geofire vs plain torch; writes the figure and stops")
+    ap.add_argument("--sizes", type=int, nargs="*", help="image sides for --scaling (default 512 ... 4096)")
+    ap.add_argument("--figure", type=Path,
+                    default=Path(__file__).resolve().parents[1] / "docs" / "img" / "benchmarks" / "road_inference.png")
     args = ap.parse_args(argv)
     if args.child:
         _child(*args.child)
+        return 0
+    if args.scaling:
+        scaling(args.sizes or [512, 1024, 2048, 4096], args.figure)
         return 0
     for row in cases(args.quick):
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)

@@ -17,7 +17,16 @@ The peer, pyretechnics (PyPI, pins numpy<2), runs in its own venv
 ``--scaling`` times both models on N = 250 ... 1000 (``--sizes`` overrides), fits the exponent of
 seconds against burned cells (log-log least squares) and draws ``docs/img/benchmarks/fire_spread.png``.
 
-Run: ``python benchmarks/bench_spread.py [--quick] [--sizes 2000 5000] [--peer-timeout 1800] [--scaling]``.
+``--case long`` is the long horizon: the same landscape for 96 h on N = 5000 (``--sizes``
+overrides) over a 180 km x 180 km domain (cell = 180 km / N: 36 m at N = 5000). Distances grow
+with time, so 96 h on 180 km is the 6 h case on 10 km scaled by 16 in time and 18 in space: the
+head runs 81 km north of the ignition (row 0.75 N, 135 km from the northern edge), the rear 15 km
+south (45 km from the southern edge), the flanks 35 km either side (90 km from the side edges),
+so the fire stays inside and about 16 % of the grid (~4.1 M cells at N = 5000) burns. Same rows as
+the 6 h case (time, peak RSS = VmHWM of each engine's own process, the ellipse check at 96 h).
+
+Run: ``python benchmarks/bench_spread.py [--quick] [--sizes 2000 5000] [--peer-timeout 1800] [--scaling]
+[--case long]``.
 """
 
 from __future__ import annotations
@@ -40,37 +49,52 @@ REPO = HERE.parent
 PEER_VENV = HERE / ".venv-pyretechnics"
 DOMAIN_M = 10_000.0
 HORIZON_MIN = 360.0
+LONG_DOMAIN_M = 180_000.0
+LONG_HORIZON_MIN = 96 * 60.0
 WIND10_MPH = 11.5  # = 10 mph at 20 ft (/1.15)
 HEAD_FTMIN = 46.15
 M_PER_FT = 0.3048
 
-GEOFIRE_CHILD = r"""
+# peak resident set of the child: VmHWM (ru_maxrss where /proc is missing)
+_PEAK_RSS = r"""
+def peak_rss_mb():
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+"""
+GEOFIRE_CHILD = _PEAK_RSS + r"""
 import json, resource, sys, time
 import numpy as np
 sys.path.insert(0, sys.argv[4])
 from geofire.spread.model import SpreadInputs, WindSeries, spread_arrival
 from geofire.spread.rothermel import FuelMoisture
-n = int(sys.argv[1]); cell = float(sys.argv[2]); out = sys.argv[3]
+n = int(sys.argv[1]); cell = float(sys.argv[2]); out = sys.argv[3]; horizon = float(sys.argv[5])
 m = FuelMoisture(0.03, 0.03, 0.03, 0.30, 0.60)
 wind = WindSeries.constant(180.0, 11.5 * 0.44704, height="10m")
-def run(n, cell):
+def run(n, cell, horizon):
     inp = SpreadInputs(np.full((n, n), 102, dtype="int16"), cell, m)
     t0 = np.full((n, n), np.inf); t0[int(n * 0.75), n // 2] = 0.0
-    return spread_arrival(inp, wind, t0, max_time_min=360.0)
-run(64, 50.0)  # compile (numba caches to disk as well)
-tic = time.perf_counter(); a = run(n, cell); sec = time.perf_counter() - tic
+    return spread_arrival(inp, wind, t0, max_time_min=horizon)
+run(64, 50.0, 360.0)  # compile (numba caches to disk as well)
+tic = time.perf_counter(); a = run(n, cell, horizon); sec = time.perf_counter() - tic
+peak = peak_rss_mb()  # before the conversion for saving
 np.save(out, np.where(np.isfinite(a), a, np.nan).astype("float32"))
-print(json.dumps({"seconds": sec, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+print(json.dumps({"seconds": sec, "peak_rss_mb": peak}))
 """
 
-PEER_CHILD = r"""
+PEER_CHILD = _PEAK_RSS + r"""
 import json, resource, sys, time
 import numpy as np
 from pyretechnics.space_time_cube import SpaceTimeCube
 from pyretechnics.eulerian_level_set import SpreadState, spread_fire_with_phi_field
-n = int(sys.argv[1]); cell = float(sys.argv[2]); out = sys.argv[3]
-def run(n, cell):
-    shape = (1, n, n)  # one 6-h band
+n = int(sys.argv[1]); cell = float(sys.argv[2]); out = sys.argv[3]; horizon = float(sys.argv[5])
+def run(n, cell, horizon):
+    shape = (1, n, n)  # one band over the whole horizon
     c = lambda v: SpaceTimeCube(shape, v)
     cubes = {"slope": c(0.0), "aspect": c(0.0), "fuel_model": c(102), "canopy_cover": c(0.0),
              "canopy_height": c(0.0), "canopy_base_height": c(0.0), "canopy_bulk_density": c(0.0),
@@ -80,17 +104,18 @@ def run(n, cell):
              "fuel_moisture_live_woody": c(0.60), "foliar_moisture": c(0.9)}
     # pyretechnics' row 0 is the southern edge: ignite the mirrored row, flip the result north-up
     state = SpreadState(shape).ignite_cell((n - 1 - int(n * 0.75), n // 2))
-    res = spread_fire_with_phi_field(cubes, state, (360.0, cell, cell), 0.0, 360.0, surface_lw_ratio_model="behave")
+    res = spread_fire_with_phi_field(cubes, state, (horizon, cell, cell), 0.0, horizon,
+                                     surface_lw_ratio_model="behave")
     bm = res["spread_state"].get_burned_matrices(["time_of_arrival"])
     full = np.full((n, n), np.nan, dtype="float32")
     y0, x0 = bm["lower_left_corner"]
     toa = np.asarray(bm["clipped_matrices"]["time_of_arrival"])
     full[y0:y0 + toa.shape[0], x0:x0 + toa.shape[1]] = toa
     return np.flipud(full)
-run(64, 50.0)
-tic = time.perf_counter(); a = np.asarray(run(n, cell)); sec = time.perf_counter() - tic
+run(64, 50.0, 360.0)
+tic = time.perf_counter(); a = np.asarray(run(n, cell, horizon)); sec = time.perf_counter() - tic
 np.save(out, a.astype("float32"))
-print(json.dumps({"seconds": sec, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+print(json.dumps({"seconds": sec, "peak_rss_mb": peak_rss_mb()}))
 """
 
 
@@ -103,7 +128,7 @@ def analytic_arrival(n: int, cell: float, *, head_deg: float = 0.0) -> np.ndarra
     ros = HEAD_FTMIN * M_PER_FT
     lb = _lb_anderson(3.62)
     e = math.sqrt(1 - 1 / lb**2)
-    rr, cc = np.mgrid[0:n, 0:n]
+    rr, cc = np.ogrid[0:n, 0:n]  # broadcast: one (n, n) array per step, not two index grids
     x = (cc - n // 2) * cell
     y = -(rr - int(n * 0.75)) * cell
     h = math.radians(head_deg)
@@ -111,24 +136,24 @@ def analytic_arrival(n: int, cell: float, *, head_deg: float = 0.0) -> np.ndarra
     return ((np.hypot(x, y) - e * along) / (ros * (1 - e))).astype("float32")
 
 
-def accuracy(a: np.ndarray, n: int, cell: float) -> dict:
-    """IoU at 6 h and median relative arrival error vs the analytic ellipse (north-up rasters;
-    the head direction is detected as a check)."""
-    burnt = np.isfinite(a) & (a <= HORIZON_MIN)
+def accuracy(a: np.ndarray, n: int, cell: float, horizon: float = HORIZON_MIN) -> dict:
+    """IoU of the area burned by ``horizon`` (min) and median relative arrival error vs the
+    analytic ellipse (north-up rasters; the head direction is detected as a check)."""
+    burnt = np.isfinite(a) & (a <= horizon)
     if not burnt.any():
-        return {"iou_6h": 0.0, "median_rel_err": float("nan"), "head_m_per_min": 0.0}
+        return {"iou": 0.0, "median_rel_err": float("nan"), "head_m_per_min": 0.0}
     rows = np.nonzero(burnt)[0]
     r0 = int(n * 0.75)
     head_deg = 0.0 if (r0 - rows.min()) >= (rows.max() - r0) else 180.0
     ex = analytic_arrival(n, cell, head_deg=head_deg)
-    ref = ex <= HORIZON_MIN
+    ref = ex <= horizon
     inter = np.logical_and(burnt, ref).sum()
     union = np.logical_or(burnt, ref).sum()
     m = burnt & (ex > 10.0)
     rel = np.abs(a[m] - ex[m]) / ex[m]
     head_run = max(r0 - rows.min(), rows.max() - r0) * cell
-    return {"iou_6h": float(inter / union), "median_rel_err": float(np.median(rel)),
-            "p95_rel_err": float(np.percentile(rel, 95)), "head_m_per_min": head_run / HORIZON_MIN}
+    return {"iou": float(inter / union), "median_rel_err": float(np.median(rel)),
+            "p95_rel_err": float(np.percentile(rel, 95)), "head_m_per_min": head_run / horizon}
 
 
 def ensure_peer_venv() -> Path | None:
@@ -149,12 +174,14 @@ def ensure_peer_venv() -> Path | None:
         return None
 
 
-def _child(python: str, code: str, n: int, cell: float, timeout: float) -> tuple[dict | None, np.ndarray | None, str]:
+def _child(python: str, code: str, n: int, cell: float, timeout: float,
+           horizon: float = HORIZON_MIN) -> tuple[dict | None, np.ndarray | None, str]:
     with tempfile.TemporaryDirectory() as td:
         out = os.path.join(td, "arrival.npy")
         env = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
         try:
-            p = subprocess.run(["nice", "-n", "10", python, "-c", code, str(n), str(cell), out, str(REPO)],
+            p = subprocess.run(["nice", "-n", "10", python, "-c", code, str(n), str(cell), out, str(REPO),
+                                str(horizon)],
                                capture_output=True, text=True, timeout=timeout, env=env)
         except subprocess.TimeoutExpired:
             return None, None, f"timeout after {timeout:.0f} s"
@@ -193,6 +220,39 @@ def cases(quick: bool, sizes: list[int] | None = None, peer_timeout: float = 180
     return rows
 
 
+def long_case(sizes: list[int], peer_timeout: float) -> list[dict]:
+    """The 96-h horizon on a 180 km domain (cell 180 km / N): time, VmHWM and ellipse check of
+    both engines, one subprocess each, geofire first (see the module docstring)."""
+    peer_py = ensure_peer_venv()
+    models = [("geofire", sys.executable, GEOFIRE_CHILD)] + ([("pyretechnics", str(peer_py), PEER_CHILD)]
+                                                             if peer_py is not None else [])
+    rows = []
+    for n in sizes:
+        cell = LONG_DOMAIN_M / n
+        row: dict = {"name": "fire_arrival_96h_uniform_GR2", "size": f"{n}x{n} ({cell:g} m)",
+                     "grid_cells": n * n, "baseline": "pyretechnics", "baseline_s": None, "ratio": None}
+        for name, python, code in models:
+            key = "geofire" if name == "geofire" else "baseline"
+            info, arrival, err = _child(python, code, n, cell, timeout=peer_timeout, horizon=LONG_HORIZON_MIN)
+            if info is None or arrival is None:
+                if name == "geofire":
+                    raise RuntimeError(f"geofire case {n}x{n} failed: {err}")
+                row["baseline_note"] = f"pyretechnics: {err}"
+                print(f"pyretechnics {n}x{n} skipped: {err}", flush=True)
+                continue
+            burned = int((np.isfinite(arrival) & (arrival <= LONG_HORIZON_MIN)).sum())
+            row.update({f"{key}_s": round(info["seconds"], 3), f"{key}_peak_rss_mb": round(info["peak_rss_mb"], 1),
+                        f"{key}_burned_cells": burned})
+            row.update({f"{key}_{k}": round(v, 4) for k, v in accuracy(arrival, n, cell, LONG_HORIZON_MIN).items()})
+            del arrival
+            print(json.dumps({"model": name, "n": n, **{k: v for k, v in row.items() if k.startswith(key)}}),
+                  flush=True)
+        if row["baseline_s"] is not None:
+            row["ratio"] = round(row["baseline_s"] / row["geofire_s"], 2)
+        rows.append(row)
+    return rows
+
+
 def scaling(sizes: list[int], peer_timeout: float, figure: Path) -> list[dict]:
     """Seconds of each model per grid size against the cells burned by 6 h; writes the log-log figure."""
     peer_py = ensure_peer_venv()
@@ -227,8 +287,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scaling", action="store_true",
                     help="seconds vs burned cells for both models; writes the figure and stops")
     ap.add_argument("--figure", type=Path, default=FIGURES / "fire_spread.png")
+    ap.add_argument("--case", choices=("6h", "long"), default="6h",
+                    help="long: 96 h on a 180 km domain, N = 5000 unless --sizes")
     args = ap.parse_args(argv)
-    if args.scaling:
+    if args.case == "long":
+        rows = long_case(args.sizes or [5000], args.peer_timeout)
+        for r in rows:
+            print(json.dumps(r))
+    elif args.scaling:
         rows = scaling(args.sizes or [250, 400, 630, 1000], args.peer_timeout, args.figure)
     else:
         rows = cases(args.quick, args.sizes, args.peer_timeout)
