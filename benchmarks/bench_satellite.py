@@ -160,7 +160,9 @@ def _rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
-def _geofire(scene: Path, out: Path, q: Any) -> None:
+def _geofire_two_pass(scene: Path, out: Path, q: Any) -> None:
+    """The ingest, then the products from the written stack (the path of a workflow whose
+    products need a pre-fire composite made after the ingest)."""
     from geofire.fire.products import (
         FireParams,
         compute_fire_products,
@@ -183,7 +185,45 @@ def _geofire(scene: Path, out: Path, q: Any) -> None:
     t2, c2 = time.perf_counter(), time.process_time()
     q.put({"seconds": t2 - t0, "ingest_s": t1 - t0, "products_s": t2 - t1, "peak_rss_mb": _rss_mb(),
            "cpu_s": c2 - c0, "ingest_cpu_s": c1 - c0, "products_cpu_s": c2 - c1,
-           "fire_px": res.summary["active_fire"]["n_pixels"], "burned_ha": res.summary["burned_area"]["area_ha"]})
+           "fire_px": res.summary["active_fire"]["n_pixels"], "burned_ha": res.summary["burned_area"]["area_ha"],
+           "digest": _digest(out / "rasters")})
+
+
+def _geofire(scene: Path, out: Path, q: Any) -> None:
+    """The ingest with every per-pixel product computed from its strips (one pass), then the
+    whole-scene products (:func:`geofire.fire.onepass.ingest_with_fire_products`)."""
+    from geofire.fire.onepass import ingest_with_fire_products
+    from geofire.fire.products import FireParams, write_summary, write_vectors
+    from geofire.sentinel2.readers import open_source
+    from geofire.sentinel2.stack import grid_for_source
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    src = open_source(scene)
+    grid = grid_for_source(src, 10.0)
+    _, res = ingest_with_fire_products(src, grid, out / "s2_stack.tif", out / "s2_masks.tif", out / "rasters",
+                                       FireParams(block=1024, quicklooks=False))
+    write_vectors(out / "fire.gpkg", res.vectors)
+    write_summary(out / "fire_summary.json", res.summary)
+    t2, c2 = time.perf_counter(), time.process_time()
+    q.put({"seconds": t2 - t0, "ingest_s": None, "products_s": None, "peak_rss_mb": _rss_mb(),
+           "cpu_s": c2 - c0, "ingest_cpu_s": None, "products_cpu_s": None,
+           "fire_px": res.summary["active_fire"]["n_pixels"], "burned_ha": res.summary["burned_area"]["area_ha"],
+           "digest": _digest(out / "rasters")})
+
+
+def _digest(folder: Path) -> str:
+    """One hash of every product raster's bytes (the two paths must write the same files)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for f in sorted(folder.glob("*.tif")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def _round(v: float | None, n: int = 2) -> float | None:
+    return None if v is None else round(v, n)
 
 
 def _naive(scene: Path, out: Path, q: Any) -> None:
@@ -272,8 +312,11 @@ def bench(size: int, *, naive: bool | None = None, scene_dir: Path | None = None
         shutil.rmtree(work, ignore_errors=True)
 
 
-def bench_safe(size: int, *, scene_dir: Path | None = None, threads: int | None = None) -> list[dict[str, Any]]:
-    """One row: geofire on a .SAFE (JP2) tile vs the bare decode of its band files."""
+def bench_safe(size: int, *, scene_dir: Path | None = None, threads: int | None = None,
+               two_pass: bool = False) -> list[dict[str, Any]]:
+    """One row: geofire (one pass) on a .SAFE (JP2) tile vs the bare decode of its band files;
+    ``two_pass``: the ingest followed by the products from the stack in the same run (its
+    ratio in ``two_pass_*``, and whether both wrote the same raster bytes)."""
     threads = threads or os.cpu_count() or 1
     os.environ["GDAL_NUM_THREADS"] = str(threads)  # the decode and geofire alike (spawned children inherit it)
     work = Path(tempfile.mkdtemp(prefix="bench-s2safe-", dir="/tmp"))
@@ -283,7 +326,7 @@ def bench_safe(size: int, *, scene_dir: Path | None = None, threads: int | None 
         d = _in_process(_decode, scene, work)
         g = _in_process(_geofire, scene, work / "gf")
         ratio = d["seconds"] / g["seconds"]
-        return [{
+        row = {
             "name": "s2_safe_jp2_vs_decode", "size": f"{size}x{size} px, 12 bands + SCL, .SAFE JP2",
             "geofire_s": round(g["seconds"], 2), "baseline": f"bare GDAL decode of the {d['files']} band files",
             "baseline_s": round(d["seconds"], 2), "ratio": round(ratio, 3),
@@ -291,11 +334,22 @@ def bench_safe(size: int, *, scene_dir: Path | None = None, threads: int | None 
             # CPU seconds (all threads): steadier than wall time on a shared machine
             "cpu_ratio": round(d["cpu_s"] / g["cpu_s"], 3), "geofire_cpu_s": round(g["cpu_s"], 2),
             "baseline_cpu_s": round(d["cpu_s"], 2),
-            "ingest_s": round(g["ingest_s"], 2), "products_s": round(g["products_s"], 2),
-            "ingest_cpu_s": round(g["ingest_cpu_s"], 2), "products_cpu_s": round(g["products_cpu_s"], 2),
+            "ingest_s": _round(g["ingest_s"]), "products_s": _round(g["products_s"]),
+            "ingest_cpu_s": _round(g["ingest_cpu_s"]), "products_cpu_s": _round(g["products_cpu_s"]),
             "peak_rss_mb": round(g["peak_rss_mb"], 1), "baseline_peak_rss_mb": round(d["peak_rss_mb"], 1),
             "gdal_num_threads": threads, "fire_px": g["fire_px"],
-        }]
+        }
+        if two_pass:
+            shutil.rmtree(work / "gf")
+            (work / "gf").mkdir()
+            t = _in_process(_geofire_two_pass, scene, work / "gf")
+            row.update(two_pass_s=round(t["seconds"], 2), two_pass_ratio=round(d["seconds"] / t["seconds"], 3),
+                       two_pass_target_ratio=round(1.5 * d["seconds"] / t["seconds"], 3),
+                       two_pass_cpu_ratio=round(d["cpu_s"] / t["cpu_s"], 3), two_pass_cpu_s=round(t["cpu_s"], 2),
+                       two_pass_ingest_s=round(t["ingest_s"], 2), two_pass_products_s=round(t["products_s"], 2),
+                       two_pass_peak_rss_mb=round(t["peak_rss_mb"], 1), two_pass_fire_px=t["fire_px"],
+                       same_rasters=t["digest"] == g["digest"])
+        return [row]
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -335,6 +389,8 @@ if __name__ == "__main__":
     ap.add_argument("--case", choices=("folder", "safe", "all"), default="all",
                     help="folder of GeoTIFFs vs naive numpy, .SAFE (JP2) vs the bare decode, or both")
     ap.add_argument("--threads", type=int, help="GDAL_NUM_THREADS of the .SAFE case (default: the machine's cores)")
+    ap.add_argument("--two-pass", action="store_true",
+                    help=".SAFE case: also the ingest followed by the products from the stack, in the same run")
     ap.add_argument("--profile", action="store_true",
                     help="profile geofire on the .SAFE scene in this process (cProfile) instead of timing")
     ap.add_argument("--scaling", action="store_true",
@@ -367,7 +423,8 @@ if __name__ == "__main__":
         rows += bench(size, naive=False if args.no_naive else None,
                       scene_dir=args.scene / "folder" if args.scene else None)
     if args.case in ("safe", "all"):
-        rows += bench_safe(size, scene_dir=args.scene / "safe" if args.scene else None, threads=args.threads)
+        rows += bench_safe(size, scene_dir=args.scene / "safe" if args.scene else None, threads=args.threads,
+                           two_pass=args.two_pass)
     for r in rows:
         print("  ".join(f"{k}={v}" for k, v in r.items()), flush=True)
     sys.exit(0)

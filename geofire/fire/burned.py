@@ -68,8 +68,8 @@ from scipy import ndimage
 from geofire.errors import ConfigError, MissingBandsError
 from geofire.fire import guards, indices
 
-__all__ = ["BurnedArea", "BurnBlock", "BurnFit", "burned_area", "classify", "clean_mask", "choose_method", "finalize",
-           "fit", "sample_for_fit", "THRESHOLDS", "METHODS"]
+__all__ = ["BurnedArea", "BurnBlock", "BurnFit", "apply_fit", "burned_area", "classify", "clean_mask", "choose_method",
+           "finalize", "fit", "hidden_and_unburnable", "sample_for_fit", "THRESHOLDS", "METHODS"]
 
 log = logging.getLogger(__name__)
 
@@ -476,22 +476,74 @@ def classify(bands: Mapping[str, np.ndarray], *, pre: Mapping[str, np.ndarray] |
     BurnBlock
         Candidates, observed pixels, index, confidence and the guards' masks.
     """
-    thr = fit.threshold if threshold is None else float(threshold)
     feats = _features(bands, pre, method, nir)
     idx = feats[fit.index or method].astype("float32")
     hidden, unburnable, excl = _masks(bands, pre, idx.shape, unobserved)
+    raw, valid, conf = apply_fit(idx, hidden, unburnable, fit=fit, threshold=threshold, post_nbr=feats.get("nbr"))
+    return BurnBlock(raw=raw, valid=valid, index=idx, confidence=conf, excluded=excl)
+
+
+def hidden_and_unburnable(bands: Mapping[str, np.ndarray], *,
+                          unobserved: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels a single-image rule cannot see and those it may not call burned, from the
+    guards (:mod:`geofire.fire.guards`): what :func:`apply_fit` needs besides the index, so
+    that a block can be classified once the rule is fitted without its bands.
+
+    Parameters
+    ----------
+    bands : mapping of str to ndarray
+        Post-fire reflectance (unitless), one 2-D array per band.
+    unobserved : ndarray of bool, optional
+        Pixels not observed (cloud, smoke, no data).
+
+    Returns
+    -------
+    tuple of ndarray of bool
+        ``(hidden, unburnable)``; ``unburnable`` is False where ``hidden``.
+    """
+    shape = next(iter(bands.values())).shape
+    hidden, unburnable, _ = _masks(bands, None, shape, unobserved)
+    return hidden, unburnable
+
+
+def apply_fit(idx: np.ndarray, hidden: np.ndarray, unburnable: np.ndarray, *, fit: BurnFit,
+              threshold: float | None = None,
+              post_nbr: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fitted rule on an index (the core of :func:`classify`).
+
+    Parameters
+    ----------
+    idx : ndarray of float32
+        The index the rule thresholds (``fit.index``); NaN where unknown.
+    hidden, unburnable : ndarray of bool
+        From :func:`hidden_and_unburnable` (or the pre- and post-fire guards).
+    fit : BurnFit
+        From :func:`fit`.
+    threshold : float, optional
+        Overrides the fitted threshold (index units).
+    post_nbr : ndarray, optional
+        The post-fire NBR, needed by a rule with a confirmation threshold (dNBR).
+
+    Returns
+    -------
+    tuple of ndarray
+        ``(raw, valid, confidence)``: the candidates, the observed pixels and the score of
+        "burned" (float32, 0.5 at the threshold, 0 where not observed or not burnable).
+    """
+    thr = fit.threshold if threshold is None else float(threshold)
     valid = np.isfinite(idx) & ~hidden
     with np.errstate(invalid="ignore"):
         raw = (idx >= thr) if fit.side == "ge" else (idx < thr)
     conf = _confidence(idx, thr, fit.side, fit.burned_width, fit.unburned_width)
     if fit.confirm_threshold is not None:
-        post = feats["nbr"]
+        if post_nbr is None:
+            raise ValueError(f"the {fit.method} rule confirms with the post-fire NBR: pass post_nbr")
         with np.errstate(invalid="ignore"):
-            raw &= post < fit.confirm_threshold
-        conf = np.minimum(conf, _confidence(post, fit.confirm_threshold, "lt", 0.1, 0.1))
+            raw &= post_nbr < fit.confirm_threshold
+        conf = np.minimum(conf, _confidence(post_nbr, fit.confirm_threshold, "lt", 0.1, 0.1))
     raw &= valid & ~unburnable
     conf[~valid | unburnable] = 0.0
-    return BurnBlock(raw=raw, valid=valid, index=idx, confidence=conf, excluded=excl)
+    return raw, valid, conf
 
 
 def finalize(raw: np.ndarray, valid: np.ndarray, *, min_pixels: int, seeds: np.ndarray | None = None) -> np.ndarray:

@@ -352,6 +352,12 @@ def _plan(stack_path: Path, params: FireParams, pre_stack_path: Path | None) -> 
         grid = GeoGrid.from_dataset(ds)
         present = set(_band_indices(ds))
         tags = ds.tags()
+    return _plan_for(grid, present, tags, params, pre_stack_path)
+
+
+def _plan_for(grid: GeoGrid, present: set[str], tags: dict[str, str], params: FireParams,
+              pre_stack_path: Path | None) -> _Plan:
+    """:func:`_plan` from the stack's grid, band names and tags (known before it is written)."""
     observed_at = tags.get("SENSING_TIME") or None
     t_obs = parse_time(observed_at) if observed_at else None
     runnable, skipped, min_votes, fire_skip = _runnable_algorithms(params, present)
@@ -440,7 +446,20 @@ def _write_blocks(stack_path: Path, masks_path: Path | None, plan: _Plan, params
 def _process_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter], ds: Any,
                    mds: Any, core: Window, padded: Window) -> None:
     """All per-pixel products of one block (``padded`` = ``core`` plus the contextual tests' halo)."""
-    bands_p = _read_window(ds, padded)
+    masks_c = mds.read(1, window=core) if mds is not None else None
+    pre_c = (_read_window(plan.pre_ds, core)
+             if plan.pre_ds is not None and (plan.do_dnbr or plan.method == "dnbr") else None)
+    block_products(plan, params, acc, writers, _read_window(ds, padded), masks_c, pre_c, core, padded)
+
+
+def block_products(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter],
+                   bands_p: dict[str, np.ndarray], masks_c: np.ndarray | None, pre_c: dict[str, np.ndarray] | None,
+                   core: Window, padded: Window, *, defer_burned: bool = False) -> None:
+    """All per-pixel products of one block from its bands (``padded``: ``core`` plus the
+    contextual tests' halo), its mask codes and pre-fire bands (``core``), written into
+    ``writers`` and ``acc``. ``defer_burned``: keep the burned-area rule's hidden and
+    unburnable pixels in ``acc.burn_raw`` / ``acc.burn_idx_valid`` for
+    :func:`classify_deferred` (the rule is fitted after the pass)."""
     bands_c = {k: _crop(v, core, padded) for k, v in bands_p.items()}
     valid_c = np.ones(bands_c[next(iter(bands_c))].shape, dtype=bool)
     for v in bands_c.values():
@@ -448,11 +467,11 @@ def _process_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers:
     prim = _active_fire_block(plan, params, acc, writers, bands_p, valid_c, core, padded)
     b12 = bands_c.get("B12")
     if b12 is not None:
-        _record_b12(acc, b12, prim, core)
+        _record_b12(acc, b12, prim, core, plan.grid.height, params.block)
     # --- smoke and unobserved pixels
     unobs = ~valid_c
-    if mds is not None:
-        unobs |= np.isin(mds.read(1, window=core), (MASK_CLOUD, MASK_SHADOW, MASK_NODATA))
+    if masks_c is not None:
+        unobs |= np.isin(masks_c, (MASK_CLOUD, MASK_SHADOW, MASK_NODATA))
     if acc.smoke_mask is not None:
         sm = smoke.smoke_mask(bands_c, fire=prim) & valid_c
         acc.smoke_mask[core.toslices()] = sm
@@ -463,13 +482,13 @@ def _process_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers:
         v = plan.index_fns[name][1](bands_c)
         v = np.where(unobs, np.nan, v).astype("float32")
         writers[name].write(v, core, band=1)
-    # the pre-fire window, read once for dNBR/RdNBR and the dNBR burned area
-    pre_c = (_read_window(plan.pre_ds, core)
-             if plan.pre_ds is not None and (plan.do_dnbr or plan.method == "dnbr") else None)
     if plan.do_dnbr and pre_c is not None:
         _change_block(plan, params, acc, writers, bands_c, pre_c, unobs, core)
     # --- burned area (raw threshold; cleaned globally later)
-    if plan.method is not None and acc.burn_raw is not None and acc.burn_idx_valid is not None:
+    if plan.method is not None and acc.burn_raw is not None and acc.burn_idx_valid is not None and defer_burned:
+        sl = core.toslices()
+        acc.burn_raw[sl], acc.burn_idx_valid[sl] = burned.hidden_and_unburnable(bands_c, unobserved=unobs)
+    elif plan.method is not None and acc.burn_raw is not None and acc.burn_idx_valid is not None:
         assert plan.burn_fit is not None and acc.burn_conf is not None
         blk = burned.classify(bands_c, pre=pre_c if plan.method in burned.CHANGE_METHODS else None,
                               unobserved=unobs, method=plan.method, fit=plan.burn_fit,
@@ -527,15 +546,25 @@ def _active_fire_block(plan: _Plan, params: FireParams, acc: _Accumulators, writ
     return prim
 
 
-def _record_b12(acc: _Accumulators, b12: np.ndarray, prim: np.ndarray, core: Window) -> None:
-    """Keep B12 at the fire pixels (for clustering) and a decimated sample of the rest (background)."""
+def _record_b12(acc: _Accumulators, b12: np.ndarray, prim: np.ndarray, core: Window, height: int,
+                block: int) -> None:
+    """Keep B12 at the fire pixels (for clustering) and a decimated sample of the rest (background).
+
+    The sample is the same whatever the rows of ``core``: in each ``block`` x ``block`` block
+    of the grid (``height`` rows; ``core``'s columns are one block's), every k-th pixel from
+    the block's corner, k from the block's size, so a strip of rows yields the union of its
+    blocks' samples."""
     rr, cc = np.nonzero(prim)
     for r, c in zip(rr.tolist(), cc.tolist(), strict=True):
         acc.fire_b12[(r + int(core.row_off), c + int(core.col_off))] = float(b12[r, c])
-    step = max(1, int(math.sqrt(b12.size / 20000)))
-    s = b12[::step, ::step]
-    pm = prim[::step, ::step]
-    acc.b12_sample.append(s[np.isfinite(s) & ~pm])
+    r0, r1 = int(core.row_off), int(core.row_off + core.height)
+    for k0 in range(r0 - r0 % block, r1, block):
+        step = max(1, int(math.sqrt(min(block, height - k0) * b12.shape[1] / 20000)))
+        first = max(r0, k0) + (k0 - max(r0, k0)) % step  # the block's first sampled row in the core
+        rows = slice(first - r0, min(r1, k0 + block) - r0, step)
+        s = b12[rows, ::step]
+        pm = prim[rows, ::step]
+        acc.b12_sample.append(s[np.isfinite(s) & ~pm])
 
 
 def _change_block(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter],
@@ -564,16 +593,33 @@ def _fit_burned(stack_path: Path, masks_path: Path | None, plan: _Plan,
     scene-wide statistic needs no second pass over the blocks; with a change method also the
     single-image rule for the pixels no pre-fire pass saw."""
     assert plan.method is not None
-    step = max(1, int(math.ceil(math.sqrt(plan.grid.width * plan.grid.height / 4e6))))
+    step = fit_step(plan.grid)
     bands = _read_decimated(stack_path, step)
     pre = (_read_decimated(Path(plan.pre_ds.name), step)
            if plan.pre_ds is not None and plan.method in burned.CHANGE_METHODS else None)
+    masks = None
+    if masks_path is not None and Path(masks_path).exists():
+        with open_raster(masks_path) as mds:
+            masks = read_strided(mds, step, [1])[0]
+    return fit_decimated(bands, masks, pre, plan, params)
+
+
+def fit_step(grid: GeoGrid) -> int:
+    """The decimation of the burned-area fit's sample: every k-th row and column, <= ~4 Mpx."""
+    return max(1, int(math.ceil(math.sqrt(grid.width * grid.height / 4e6))))
+
+
+def fit_decimated(bands: dict[str, np.ndarray], masks: np.ndarray | None, pre: dict[str, np.ndarray] | None,
+                  plan: _Plan, params: FireParams) -> tuple[burned.BurnFit, burned.BurnFit | None]:
+    """The burned-area rule (and with a change method the single-image rule for the pixels no
+    pre-fire pass saw) fitted on the decimated bands, mask codes and pre-fire bands
+    (:func:`fit_step`)."""
+    assert plan.method is not None
     unobs = np.zeros(next(iter(bands.values())).shape, dtype=bool)
     for v in bands.values():
         unobs |= ~np.isfinite(v)
-    if masks_path is not None and Path(masks_path).exists():
-        with open_raster(masks_path) as mds:
-            unobs |= np.isin(read_strided(mds, step, [1])[0], (MASK_CLOUD, MASK_SHADOW, MASK_NODATA))
+    if masks is not None:
+        unobs |= np.isin(masks, (MASK_CLOUD, MASK_SHADOW, MASK_NODATA))
     if plan.smoke_ok:
         unobs |= smoke.smoke_mask(bands)
     sample = burned.sample_for_fit(bands, pre=pre, unobserved=unobs, method=plan.method, max_pixels=200_000,
@@ -751,7 +797,14 @@ def _compute(stack_path: Path, masks_path: Path | None, out_dir: Path, params: F
     finally:
         if plan.pre_ds is not None:
             plan.pre_ds.close()
+    return finish_products(out_dir, plan, params, acc, rasters, stack_path, quicklook_dir)
 
+
+def finish_products(out_dir: Path, plan: _Plan, params: FireParams, acc: _Accumulators, rasters: dict[str, Path],
+                    stack_path: Path, quicklook_dir: Path | None) -> FireOutputs:
+    """The products that need the whole scene, once every block went through
+    :func:`block_products`: agreement, clusters and plume, the vector layers, the burned area
+    cleaned to the minimum mapping unit, severity, summary and quicklooks."""
     if plan.runnable:
         rasters["active_fire_agreement"] = _write_agreement(out_dir, plan, params, acc.fire_count)
     agreement = _Agreement(acc.fire_count, max(1, len(plan.runnable)))

@@ -18,11 +18,12 @@ from __future__ import annotations
 import logging
 import os
 import tempfile
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import ExitStack
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from rasterio.enums import Resampling
@@ -40,11 +41,28 @@ from geofire.sentinel2.stack import (
     scl_to_uint8,
 )
 
-__all__ = ["BlockWriter", "ingest", "iter_strips", "MASK_CODES_TAG"]
+__all__ = ["BlockWriter", "StripConsumer", "ingest", "iter_strips", "MASK_CODES_TAG"]
 
 log = logging.getLogger(__name__)
 
 MASK_CODES_TAG = "0 clear, 1 cloud, 2 cloud shadow, 3 water, 4 snow, 255 no data"
+
+
+class StripConsumer(Protocol):
+    """What :func:`ingest` hands every strip to while it reads the scene (e.g. the per-pixel
+    fire products, so that they need no second read of the stack).
+
+    ``halo`` rows of context above and below each core; the consumer is called once per
+    strip, in order, from one worker thread while the next strip is read, with the bands
+    and mask codes of the rows ``padded`` (full width) and the rows ``core`` it owns: the
+    cores cover the grid exactly once, top to bottom. The arrays are views of the ingest's
+    buffers, valid only during the call.
+    """
+
+    halo: int
+
+    def __call__(self, bands: dict[str, np.ndarray], masks: np.ndarray, padded: Window, core: Window) -> None:
+        ...
 
 
 class BlockWriter:
@@ -91,9 +109,15 @@ class BlockWriter:
         else:
             self._ds.write(arr, band, window=window)
 
-    def close(self) -> Path:
+    def finish_staging(self) -> Path:
+        """Close the staging file, so that it can be read (at the returned path) before
+        :meth:`close` publishes it."""
+        if not self._ds.closed:
+            self._ds.close()
+        return self.staging
 
-        self._ds.close()
+    def close(self) -> Path:
+        self.finish_staging()
         try:
             if not self.cog:
                 os.replace(self.staging, self.path)
@@ -108,7 +132,7 @@ class BlockWriter:
 
     def abort(self) -> None:
         try:
-            self._ds.close()
+            self.finish_staging()
         finally:
             self._td.cleanup()
 
@@ -144,7 +168,8 @@ def ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pat
     **kwargs
         ``bands`` (band names, default all present), ``block`` (block size in pixels, default
         1024), ``resampling`` (GDAL resampling name, default ``"bilinear"``), ``progress``
-        (callable given a message per block) and ``extra_tags`` (added to the stack's tags).
+        (callable given a message per block), ``extra_tags`` (added to the stack's tags) and
+        ``consumer`` (a :class:`StripConsumer` given every strip while the next one is read).
 
     Returns
     -------
@@ -165,11 +190,12 @@ def ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pat
 
 
 def _ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_path: str | Path, *,
-           bands: Sequence[str] | None = None, block: int = 1024, resampling: str = "bilinear",
-           progress: Callable[[str], None] | None = None, extra_tags: dict[str, Any] | None = None) -> Scene:
+            bands: Sequence[str] | None = None, block: int = 1024, resampling: str = "bilinear",
+            progress: Callable[[str], None] | None = None, extra_tags: dict[str, Any] | None = None,
+            consumer: StripConsumer | None = None) -> Scene:
     """Read ``bands`` (default: all present) of ``source`` onto ``grid`` strip by strip and
-    write the stack and mask files. Returns a :class:`Scene` *without pixels* (metadata and
-    grid) -- read the files for the pixels."""
+    write the stack and mask files; each strip also goes to ``consumer`` (in a worker thread,
+    beside the reading of the next strip). Returns a :class:`Scene` *without pixels*."""
     names = [canonical_band(b) or b for b in (bands or source.band_names)]
     source.require(names, "the requested stack")
     names = [b for b in BAND_NAMES if b in names]
@@ -178,6 +204,10 @@ def _ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pa
     tags.update(extra_tags or {})
     any_data = False
     strips = list(iter_strips(grid, block))
+    halo = consumer.halo if consumer is not None else 0
+    if consumer is not None and len(strips) > 1 and block < 2 * halo:
+        raise ValueError(f"ingest: a block of {block} rows is too small for a halo of {halo} rows "
+                         f"(at least {2 * halo})")
     with ExitStack() as stack:
         # every band file stays open for the whole pass: a JPEG 2000 tile is decoded once and
         # stays in GDAL's cache while the strips that need it are read
@@ -194,9 +224,9 @@ def _ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pa
                                              tags={"CODES": MASK_CODES_TAG}, overview_resampling="nearest"))
         # one reader per thread: GDAL decodes and the resampling kernel runs without the GIL
         pool = stack.enter_context(ThreadPoolExecutor(max_workers=min(len(readers), _threads())))
-        buf = np.empty((len(readers), min(block, grid.height), grid.width), dtype="float32")
+        feed = stack.enter_context(_StripFeed(consumer, grid, names, len(readers), min(block, grid.height)))
         for i, win in enumerate(strips):
-            arr = buf[:, :int(win.height), :]
+            arr = feed.next_buffer(int(win.height))
             list(pool.map(BandReader.read, readers, [win] * len(readers), arr))
             band_arr = arr[:len(names)]
             sub = Scene(grid.window_grid(win), {n: band_arr[k] for k, n in enumerate(names)}, source.info)
@@ -208,13 +238,86 @@ def _ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pa
                 masks = masks_from_bands(sub)
             sw.write(band_arr, win)
             mw.write(masks, win, band=1)
+            feed.submit(win, masks, last=i == len(strips) - 1)
             if progress and len(strips) > 1:
                 progress(f"ingest strip {i + 1}/{len(strips)}")
+        feed.drain()
         if not any_data:
             raise no_overlap_error(source, grid)
     log.info("ingest: %s -> %s (%d bands, %dx%d, %d strips)", source.path, stack_path, len(names),
              grid.height, grid.width, len(strips))
     return Scene(grid, {}, source.info, None, None)
+
+
+class _StripFeed:
+    """The strip buffers of one ingest and, with a consumer, its hand-over: two buffers in turn
+    (one is read into while the consumer works on the other), each with ``2 x halo`` rows above
+    the strip holding the previous strip's last rows, so that a core's context is in one array.
+    A core ends ``halo`` rows above its strip's end (the rows below it are the next strip's),
+    the last core at the grid's end."""
+
+    def __init__(self, consumer: StripConsumer | None, grid: GeoGrid, names: list[str], n_read: int,
+                 rows: int) -> None:
+        self.consumer, self.grid, self.names = consumer, grid, names
+        self.halo = consumer.halo if consumer is not None else 0
+        top = 2 * self.halo
+        n_buf = 2 if consumer is not None else 1
+        self.bufs = [np.empty((n_read, top + rows, grid.width), dtype="float32") for _ in range(n_buf)]
+        self.mbufs = [np.empty((top + rows, grid.width), dtype="uint8") for _ in range(n_buf if consumer else 0)]
+        self.pool = ThreadPoolExecutor(max_workers=1) if consumer is not None else None
+        self.futures: deque[Future[None]] = deque()
+        self.k = 0  # strips handed over so far
+        self.prev_rows = 0  # rows of the previous strip
+        self.r0 = 0  # first grid row of the current strip
+        self.c0 = 0  # first row of the next core
+
+    def next_buffer(self, rows: int) -> np.ndarray:
+        """The array the next strip of ``rows`` rows is read into."""
+        top = 2 * self.halo
+        b = self.bufs[self.k % len(self.bufs)]
+        if self.consumer is not None:
+            mb = self.mbufs[self.k % 2]
+            if len(self.futures) >= len(self.bufs):  # the consumer of the strip this buffer held
+                self.futures.popleft().result()
+            if self.k > 0 and top:  # the previous strip's last rows: the context above this one
+                pb, pmb = self.bufs[(self.k - 1) % 2], self.mbufs[(self.k - 1) % 2]
+                b[:, :top] = pb[:, self.prev_rows:self.prev_rows + top]
+                mb[:top] = pmb[self.prev_rows:self.prev_rows + top]
+        return b[:, top:top + rows]
+
+    def submit(self, win: Window, masks: np.ndarray, *, last: bool) -> None:
+        """Hand the strip just read (``win``, its mask codes ``masks``) to the consumer: the core
+        it completes."""
+        rows = int(win.height)
+        if self.consumer is not None and self.pool is not None:
+            h, top, height = self.halo, 2 * self.halo, self.grid.height
+            self.mbufs[self.k % 2][top:top + rows] = masks
+            r0 = int(win.row_off)
+            c1 = height if last else r0 + rows - h
+            p0, p1 = max(0, self.c0 - h), min(height, c1 + h)
+            off = r0 - top  # the buffer's row 0 in grid rows
+            b, mb = self.bufs[self.k % 2], self.mbufs[self.k % 2]
+            sl = slice(p0 - off, p1 - off)
+            bands = {n: b[j, sl] for j, n in enumerate(self.names)}
+            padded, core = Window(0, p0, self.grid.width, p1 - p0), Window(0, self.c0, self.grid.width, c1 - self.c0)
+            self.futures.append(self.pool.submit(self.consumer, bands, mb[sl], padded, core))
+            self.c0 = c1
+        self.prev_rows = rows
+        self.k += 1
+
+    def drain(self) -> None:
+        """Wait for the consumer to finish every strip (its first error is raised here)."""
+        while self.futures:
+            self.futures.popleft().result()
+
+    def __enter__(self) -> _StripFeed:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        if self.pool is not None:
+            for f in self.futures:
+                f.cancel()
+            self.pool.shutdown(wait=True)
 
 
 def _threads() -> int:
