@@ -2,12 +2,15 @@
 """Export benchmarks: the RFC 7946 writer against GDAL's GeoJSON driver (RFC7946=YES), the
 styled GeoPackage against a plain pyogrio write, and a whole export of the fixture run folder.
 
-    python benchmarks/bench_export.py [--quick] [--scaling] [--share RUN_DIR ...]
+    python benchmarks/bench_export.py [--quick] [--scaling] [--share RUN_DIR ...] [--phases WORKFLOW.yaml OUT]
 
 ``--scaling`` times both writers and their GDAL peers on 1 000 ... 30 000 polygons, fits the
 exponent of seconds against features (log-log least squares) and draws
 ``docs/img/benchmarks/export.png``. ``--share`` prints each run folder's step seconds (from its
-``manifest.json``) and the export step's share of the steps' total.
+``manifest.json``) and the export step's share of the steps' total. ``--phases`` reruns only the
+export step of a workflow (``geofire run WORKFLOW --from export --out OUT``, the earlier steps
+from the cache) and prints the wall seconds of each of its phases: the files, each QGIS child
+process, each quicklook, the web map; phases that run beside each other overlap.
 """
 
 from __future__ import annotations
@@ -119,7 +122,75 @@ def export_share(run_dir: Path) -> dict[str, Any]:
     return {"run": m["name"], "steps": steps, "total_s": total, "export_share": steps["export"] / total}
 
 
+#: (module, attribute, phase) of what ``--phases`` times; the quicklook figures are looked up
+#: in their module when drawn, so wrapping the module attribute times each of them.
+PHASES = (
+    ("geofire.export.run", "_export_vectors", "vectors + GeoPackage"),
+    ("geofire.export.run", "_export_geojson", "fire.geojson + checks"),
+    ("geofire.export.run", "_export_rasters", "COG checks + .qml"),
+    ("geofire.export.qgis_render", "qgis_python", "QGIS probe (child process)"),
+    ("geofire.export.qgis_sld", "export_sld", "SLD (QGIS child process)"),
+    ("geofire.export.qgis_project", "write_qgis_project", "QGIS project .qgz"),
+    ("geofire.export.qgis_render", "export_layout", "map sheet print (QGIS child process)"),
+    ("geofire.export.run", "_export_quicklooks", "quicklooks, all (incl. matplotlib import)"),
+    ("geofire.export.quicklooks", "s2_views", "  quicklook s2_views"),
+    ("geofire.export.quicklooks", "road_condition", "  quicklook road_condition"),
+    ("geofire.export.quicklooks", "fire_spread", "  quicklook fire_spread"),
+    ("geofire.export.quicklooks", "routes_figure", "  quicklook routes"),
+    ("geofire.export.quicklooks", "overview", "  quicklook overview"),
+    ("geofire.export.quicklooks", "fire_route_gif", "  animation GIF"),
+    ("geofire.export.webmap", "write_web_map", "web map"),
+    ("geofire.export.run", "_write_validation", "validation.json"),
+    ("geofire.export.run", "export_run", "export_run, all"),
+)
+
+
+def export_phases(workflow: Path, out: Path) -> dict[str, float]:
+    """Rerun only the export step of ``workflow`` into ``out`` (the earlier steps from its cache)
+    and return phase -> wall seconds (summed over calls; see :data:`PHASES`)."""
+    import importlib
+
+    from geofire.workflow.runner import run_workflow
+
+    seconds: dict[str, float] = {}
+    patched: list[tuple[Any, str, Any]] = []
+
+    def timed(fn: Any, phase: str) -> Any:
+        def wrapper(*a: Any, **k: Any) -> Any:
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                seconds[phase] = seconds.get(phase, 0.0) + time.perf_counter() - t
+        if hasattr(fn, "cache_clear"):  # keep functools.cache's interface (tests and callers clear it)
+            wrapper.cache_clear = fn.cache_clear  # type: ignore[attr-defined]
+        return wrapper
+
+    # the modules that import a timed name with "from x import name" see the wrapper too
+    users = ("geofire.export.qgis_sld", "geofire.export.run", "geofire.stages.outputs_steps")
+    for mod_name, attr, phase in PHASES:
+        mod = importlib.import_module(mod_name)
+        fn = getattr(mod, attr)
+        w = timed(fn, phase)
+        for m in {mod_name, *users}:
+            um = importlib.import_module(m)
+            if getattr(um, attr, None) is fn:
+                patched.append((um, attr, fn))
+                setattr(um, attr, w)
+    try:
+        run_workflow(workflow, out_root=out, from_step="export")
+    finally:
+        for m, attr, fn in reversed(patched):
+            setattr(m, attr, fn)
+    return {phase: seconds[phase] for _m, _a, phase in PHASES if phase in seconds}
+
+
 if __name__ == "__main__":
+    if "--phases" in sys.argv:
+        i = sys.argv.index("--phases")
+        for phase, sec in export_phases(Path(sys.argv[i + 1]), Path(sys.argv[i + 2])).items():
+            print(f"{phase:45s} {sec:7.2f} s")
+        sys.exit(0)
     if "--share" in sys.argv:
         for folder in sys.argv[sys.argv.index("--share") + 1:]:
             r = export_share(Path(folder))

@@ -22,7 +22,7 @@ from pathlib import Path
 import pyogrio
 import pytest
 
-from geofire.export import qgis_sld
+from geofire.export import qgis_render, qgis_sld
 from geofire.export.gpkg import read_layer_styles
 from geofire.export.qgis_render import qgis_python
 from geofire.export.run import ExportOptions, export_run
@@ -216,7 +216,8 @@ def _assert_no_sld(fx, out):
     ("/bin/false", "QGIS exited with 1"),  # a child that fails before reporting
 ])
 def test_without_qgis_nothing_is_written_and_validation_says_why(fixture_run, monkeypatch, python, reason):
-    monkeypatch.setattr(qgis_sld, "qgis_python", lambda: (python, "no PyQGIS here" if python is None else ""))
+    # the export's child (qgis_child) looks QGIS up in qgis_render, export_sld alone in qgis_sld
+    monkeypatch.setattr(qgis_render, "qgis_python", lambda: (python, "no PyQGIS here" if python is None else ""))
     fx = fixture_run
     out = export_run(fx.run_dir, "fixture", reference_time=REFERENCE_TIME, synthetic=True, inputs=fx.inputs,
                      options=ExportOptions(**_LEAN))
@@ -225,11 +226,26 @@ def test_without_qgis_nothing_is_written_and_validation_says_why(fixture_run, mo
     assert rep["written"] is False and rep["reason"].startswith(reason), rep
 
 
+@pytest.mark.parametrize(("python", "reason"), [
+    (None, "no PyQGIS here"),
+    ("/bin/false", "QGIS exited with 1"),
+])
+def test_export_sld_alone_without_qgis_says_why(fixture_run, tmp_path, monkeypatch, python, reason):
+    monkeypatch.setattr(qgis_sld, "qgis_python", lambda: (python, "no PyQGIS here" if python is None else ""))
+    tif = tmp_path / "fire_arrival.tif"
+    shutil.copyfile(fixture_run.run_dir / "rasters" / "fire_arrival.tif", tif)
+    tif.with_suffix(".qml").write_text("<qgis/>", encoding="utf-8")  # a sidecar: the raster is to be exported
+    rep = qgis_sld.export_sld(None, [], tmp_path / "styles", [tif])
+    assert rep["written"] is False and rep["reason"].startswith(reason), rep
+    assert not (tmp_path / "styles").exists() and not tif.with_suffix(".sld").exists()
+
+
 def test_sld_off_starts_no_qgis(fixture_run, monkeypatch):
     def boom(*a, **k):
         raise AssertionError("QGIS started with sld off")
 
     monkeypatch.setattr(qgis_sld, "export_sld", boom)
+    monkeypatch.setattr(qgis_render, "run_child", boom)
     fx = fixture_run
     out = export_run(fx.run_dir, "fixture", reference_time=REFERENCE_TIME, synthetic=True, inputs=fx.inputs,
                      options=ExportOptions(**_LEAN, sld=False))

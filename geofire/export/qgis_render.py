@@ -2,8 +2,10 @@
 
 PyQGIS lives in the system Python (Debian/Ubuntu ``python3-qgis``), not in geofire's
 environment, so the printing runs in a subprocess: that Python, ``QT_QPA_PLATFORM=offscreen``,
-a private runtime folder, and a short PyQGIS script (:data:`_SCRIPT`) that reads the project,
-finds the layout and exports it with ``QgsLayoutExporter``. The Python is
+a private runtime folder, and a short PyQGIS part (:data:`PRINT_PART`) that reads the project,
+finds the layout and exports it with ``QgsLayoutExporter``. :func:`run_child` runs such parts,
+several in one child when they can share one QGIS start (the export runs the SLD export and the
+print in one, :mod:`geofire.export.qgis_child`). The Python is
 ``$GEOFIRE_QGIS_PYTHON`` or ``/usr/bin/python3``; where it has no PyQGIS nothing is printed
 and the report says why (the layout is in the project all the same: Project > Layouts).
 """
@@ -16,24 +18,48 @@ import logging
 import os
 import subprocess
 import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from geofire.export.qgis_layout import LAYOUT_NAME
 
-__all__ = ["qgis_python", "export_layout"]
+__all__ = ["CHILD_HEAD", "PRINT_PART", "ChildRun", "export_layout", "print_report", "print_spec", "qgis_python",
+           "run_child"]
 
 log = logging.getLogger(__name__)
 
-_SCRIPT = r"""
-import json, sys
-from qgis.core import Qgis, QgsApplication, QgsLayoutExporter, QgsProject
-project, layout_name, pdf, png, dpi = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4], float(sys.argv[5])
+#: Start of every PyQGIS child script: the job's spec (a JSON file, ``argv[1]``), QGIS started
+#: once, and ``run_part``, which runs one part (the print, the SLD export, ...) in its own
+#: namespace, so that a part that fails leaves its traceback on stderr and the next part runs.
+CHILD_HEAD = r"""
+import json, os, sys, traceback
+from qgis.core import Qgis, QgsApplication
+spec = json.load(open(sys.argv[1], encoding="utf-8"))
 app = QgsApplication([], False)
 app.initQgis()
+
+
+def run_part(code):
+    try:
+        exec(code, {"spec": spec, "Qgis": Qgis, "json": json, "os": os, "sys": sys})
+    except Exception:
+        traceback.print_exc()
+    sys.stdout.flush()
+
+
+"""
+
+#: The print: reads ``spec["map"]`` (project, layout, pdf, png, dpi), prints ``GEOFIRE_MAP`` and
+#: its report as one JSON line.
+PRINT_PART = r"""
+from qgis.core import QgsLayoutExporter, QgsProject
+m = spec["map"]
 prj = QgsProject.instance()
-out = {"qgis_version": Qgis.QGIS_VERSION, "read": bool(prj.read(project))}
-lay = prj.layoutManager().layoutByName(layout_name)
+out = {"qgis_version": Qgis.QGIS_VERSION, "read": bool(prj.read(m["project"]))}
+lay = prj.layoutManager().layoutByName(m["layout"])
 out["layout"] = lay is not None
 if lay is not None:
     out["items"] = sorted([type(i).__name__, i.id()] for i in lay.items() if hasattr(i, "id") and i.id())
@@ -41,13 +67,71 @@ if lay is not None:
     ps = QgsLayoutExporter.PdfExportSettings()
     ps.dpi = 300
     ps.rasterizeWholeImage = False
-    out["pdf"] = int(ex.exportToPdf(pdf, ps))
+    out["pdf"] = int(ex.exportToPdf(m["pdf"], ps))
     im = QgsLayoutExporter.ImageExportSettings()
-    im.dpi = dpi
-    out["png"] = int(ex.exportToImage(png, im))
-print("GEOFIRE_RESULT " + json.dumps(out))
-app.exitQgis()
+    im.dpi = float(m["dpi"])
+    out["png"] = int(ex.exportToImage(m["png"], im))
+print("GEOFIRE_MAP " + json.dumps(out))
 """
+
+
+@dataclass(frozen=True)
+class ChildRun:
+    """What one PyQGIS child process left: exit status (None: killed at the timeout), output
+    and wall seconds."""
+
+    returncode: int | None
+    stdout: str
+    stderr: str
+    seconds: float
+    timeout_s: float
+
+    def result(self, marker: str) -> dict[str, Any] | None:
+        """The JSON report a part printed after ``marker`` (``GEOFIRE_MAP``, ...), or None."""
+        line = next((ln for ln in self.stdout.splitlines() if ln.startswith(marker + " ")), None)
+        return None if line is None else dict(json.loads(line.removeprefix(marker + " ")))
+
+    def why_not(self) -> str:
+        """Why a part reported nothing: the timeout, or the exit status and the end of stderr."""
+        if self.returncode is None:
+            return f"QGIS did not finish within {self.timeout_s:g} s"
+        return f"QGIS exited with {self.returncode}: {self.stderr.strip()[-500:]}"
+
+
+def run_child(py: str, parts: Sequence[str], spec: dict[str, Any], workdir: Path, *, timeout_s: float,
+              env: dict[str, str] | None = None) -> ChildRun:
+    """Run PyQGIS parts in one child process (one QGIS start for all of them).
+
+    Parameters
+    ----------
+    py : str
+        The Python with PyQGIS (:func:`qgis_python`).
+    parts : sequence of str
+        Python code run one after the other in the started QGIS (:data:`PRINT_PART`, ...),
+        each with ``spec`` in its namespace.
+    spec : dict
+        What the parts read (JSON-serialisable), written to ``workdir/spec.json``.
+    workdir : Path
+        A private folder (the child's runtime folder, the spec; parts may write there).
+    timeout_s : float
+        Kill the child after this many seconds.
+    env : dict of str to str or None, optional
+        Extra environment variables.
+
+    Returns
+    -------
+    ChildRun
+    """
+    spec_path = workdir / "spec.json"
+    spec_path.write_text(json.dumps(spec), encoding="utf-8")
+    script = CHILD_HEAD + "".join(f"run_part({p!r})\n" for p in parts) + "app.exitQgis()\n"
+    t0 = time.perf_counter()
+    try:
+        r = subprocess.run([py, "-c", script, os.fspath(spec_path)], capture_output=True, text=True,
+                           timeout=timeout_s, env={**_clean_env(os.fspath(workdir)), **(env or {})})
+    except subprocess.TimeoutExpired:
+        return ChildRun(None, "", "", round(time.perf_counter() - t0, 2), timeout_s)
+    return ChildRun(r.returncode, r.stdout, r.stderr, round(time.perf_counter() - t0, 2), timeout_s)
 
 
 def _clean_env(runtime: str) -> dict[str, str]:
@@ -107,25 +191,52 @@ def export_layout(project: str | os.PathLike[str], pdf: str | os.PathLike[str], 
     if py is None:
         log.info("map sheet not printed: %s", why)
         return {"written": False, "reason": why}
-    pdf, png = Path(pdf), Path(png)
-    tmp_pdf, tmp_png = pdf.with_name(f".{pdf.name}.tmp.pdf"), png.with_name(f".{png.name}.tmp.png")
+    spec = print_spec(project, pdf, png, layout=layout, dpi=dpi)
     with tempfile.TemporaryDirectory(prefix="geofire-qgis-") as rt:
-        try:
-            r = subprocess.run([py, "-c", _SCRIPT, os.fspath(project), layout, os.fspath(tmp_pdf), os.fspath(tmp_png),
-                                f"{dpi:g}"], capture_output=True, text=True, timeout=timeout_s, env=_clean_env(rt))
-        except subprocess.TimeoutExpired:
-            return _failed(f"QGIS did not finish within {timeout_s:g} s", tmp_pdf, tmp_png)
-    line = next((ln for ln in r.stdout.splitlines() if ln.startswith("GEOFIRE_RESULT ")), None)
-    if r.returncode != 0 or line is None:
-        return _failed(f"QGIS exited with {r.returncode}: {r.stderr.strip()[-500:]}", tmp_pdf, tmp_png)
-    rep: dict[str, Any] = json.loads(line.removeprefix("GEOFIRE_RESULT "))
+        run = run_child(py, [PRINT_PART], {"map": spec}, Path(rt), timeout_s=timeout_s)
+    return print_report(run, spec)
+
+
+def print_spec(project: str | os.PathLike[str], pdf: str | os.PathLike[str], png: str | os.PathLike[str], *,
+               layout: str = LAYOUT_NAME, dpi: float = 150.0) -> dict[str, Any]:
+    """What :data:`PRINT_PART` reads (``spec["map"]``): the project, the layout, the temporary
+    PDF and PNG (beside the final ones, renamed by :func:`print_report`) and the PNG's dpi."""
+    pdf, png = Path(pdf), Path(png)
+    return {"project": os.fspath(project), "layout": layout, "dpi": float(dpi),
+            "pdf": os.fspath(pdf.with_name(f".{pdf.name}.tmp.pdf")),
+            "png": os.fspath(png.with_name(f".{png.name}.tmp.png")),
+            "final_pdf": os.fspath(pdf), "final_png": os.fspath(png)}
+
+
+def print_report(run: ChildRun, spec: dict[str, Any]) -> dict[str, Any]:
+    """Check what the print part of a child did, move the PDF and PNG into place and return the
+    report of :func:`export_layout`.
+
+    Parameters
+    ----------
+    run : ChildRun
+        The child that ran :data:`PRINT_PART`.
+    spec : dict
+        Its :func:`print_spec`.
+
+    Returns
+    -------
+    dict
+        As :func:`export_layout` returns.
+    """
+    tmp_pdf, tmp_png = Path(spec["pdf"]), Path(spec["png"])
+    rep = run.result("GEOFIRE_MAP")
+    if rep is None:
+        return _failed(run.why_not(), tmp_pdf, tmp_png)
     if not rep.get("layout"):
-        return {**_failed(f"no layout {layout!r} in {project}", tmp_pdf, tmp_png), **rep}
+        return {**_failed(f"no layout {spec['layout']!r} in {spec['project']}", tmp_pdf, tmp_png), **rep}
     if rep.get("pdf") != 0 or rep.get("png") != 0 or not tmp_pdf.exists() or not tmp_png.exists():
         return {**_failed("QGIS could not export the layout", tmp_pdf, tmp_png), **rep}
+    if run.returncode != 0:  # after the report: the files are written, QGIS failed on the way out
+        log.info("the map print's QGIS exited with %d after its work: %s", run.returncode, run.stderr.strip()[-300:])
     rep["png_ink"] = _ink(tmp_png)
-    os.replace(tmp_pdf, pdf)
-    os.replace(tmp_png, png)
+    os.replace(tmp_pdf, spec["final_pdf"])
+    os.replace(tmp_png, spec["final_png"])
     rep["written"] = True
     return rep
 

@@ -2,7 +2,8 @@
 
 GeoServer, MapServer and other GIS read OGC Styled Layer Descriptors, not QML. Rather than
 translating the QML by hand, geofire asks QGIS: one PyQGIS child process (the same Python and
-environment as the map print, :func:`geofire.export.qgis_render.qgis_python`) opens every
+environment as the map print, :func:`geofire.export.qgis_render.qgis_python`; the export runs
+both in one child, :mod:`geofire.export.qgis_child`) opens every
 vector layer of the GeoPackage with its default style (the ``layer_styles`` row) and every
 raster with its ``.qml`` sidecar, and exports each with ``QgsMapLayer.exportSldStyle``. QGIS
 writes SLD 1.1 / Symbology Encoding for vector layers (renderer rules, filters and labels as
@@ -17,34 +18,31 @@ itself: the QML stays the complete style.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
-import subprocess
 import tempfile
-import time
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from geofire.export.qgis_render import _clean_env, qgis_python
+from geofire.export.qgis_render import ChildRun, qgis_python, run_child
 from geofire.grid import atomic_output
 
-__all__ = ["SLD_NS", "export_sld", "check_sld"]
+__all__ = ["SLD_ENV", "SLD_NS", "SLD_PART", "check_sld", "export_sld", "sld_report", "sld_spec", "sld_todo"]
 
 log = logging.getLogger(__name__)
 
 #: Namespace of the SLD root element (``StyledLayerDescriptor``), SLD 1.0 and 1.1 alike.
 SLD_NS = "http://www.opengis.net/sld"
 
-_SCRIPT = r"""
-import json, os, sys
-from qgis.core import Qgis, QgsApplication, QgsRasterLayer, QgsVectorLayer
+#: The SLD export, a part for :func:`geofire.export.qgis_render.run_child`: reads ``spec["sld"]``
+#: (gpkg, vectors, rasters, out), writes one file per layer into ``out``, prints ``GEOFIRE_SLD``
+#: and its report as one JSON line.
+SLD_PART = r"""
+from qgis.core import QgsRasterLayer, QgsVectorLayer
 from qgis.PyQt.QtXml import QDomDocument
-spec = json.load(open(sys.argv[1], encoding="utf-8"))
-app = QgsApplication([], False)
-app.initQgis()
+job = spec["sld"]
 out = {"qgis_version": Qgis.QGIS_VERSION, "vectors": {}, "rasters": {}}
 
 
@@ -64,19 +62,20 @@ def export(lyr, style, dst):
     return {"file": dst}
 
 
-for name in spec["vectors"]:
-    lyr = QgsVectorLayer(spec["gpkg"] + "|layername=" + name, name, "ogr",
+for name in job["vectors"]:
+    lyr = QgsVectorLayer(job["gpkg"] + "|layername=" + name, name, "ogr",
                          QgsVectorLayer.LayerOptions(loadDefaultStyle=False))
-    out["vectors"][name] = export(lyr, lyr.loadDefaultStyle, os.path.join(spec["out"], "v_" + name + ".sld"))
+    out["vectors"][name] = export(lyr, lyr.loadDefaultStyle, os.path.join(job["out"], "v_" + name + ".sld"))
     del lyr
-for key, (tif, qml) in spec["rasters"].items():
+for key, (tif, qml) in job["rasters"].items():
     lyr = QgsRasterLayer(tif, key, "gdal", QgsRasterLayer.LayerOptions(loadDefaultStyle=False))
-    out["rasters"][key] = export(lyr, lambda: lyr.loadNamedStyle(qml), os.path.join(spec["out"], "r_" + key + ".sld"))
+    out["rasters"][key] = export(lyr, lambda: lyr.loadNamedStyle(qml), os.path.join(job["out"], "r_" + key + ".sld"))
     del lyr
-print("GEOFIRE_RESULT " + json.dumps(out))
-sys.stdout.flush()
-app.exitQgis()
+print("GEOFIRE_SLD " + json.dumps(out))
 """
+
+#: The child's environment for the SLD part: no ``.aux.xml`` beside the rasters.
+SLD_ENV = {"GDAL_PAM_ENABLED": "NO"}
 
 
 def check_sld(text: str) -> str:
@@ -133,47 +132,83 @@ def export_sld(gpkg: str | os.PathLike[str] | None, layers: Sequence[str], style
         path), ``rasters`` (raster stem -> SLD path) and ``failed`` (layer or raster stem ->
         why it has no SLD).
     """
-    if gpkg is None and layers:
-        raise ValueError("layers given without a GeoPackage")
-    todo_r = {Path(r).stem: (Path(r), Path(r).with_suffix(".qml")) for r in rasters}
-    todo_r = {k: v for k, v in todo_r.items() if v[1].exists()}
-    if not layers and not todo_r:
-        return {"written": False, "reason": "no styled layer to export", "vectors": {}, "rasters": {}, "failed": {}}
+    todo, nothing = sld_todo(gpkg, layers, rasters)
+    if nothing is not None:
+        return nothing
     py, why = qgis_python()
     if py is None:
         log.info("SLD styles not written: %s", why)
         return {"written": False, "reason": why, "vectors": {}, "rasters": {}, "failed": {}}
     with tempfile.TemporaryDirectory(prefix="geofire-qgis-") as rt:
-        spec_path = Path(rt) / "spec.json"
-        out_dir = Path(rt) / "sld"
-        out_dir.mkdir()
-        spec_path.write_text(json.dumps({
-            "gpkg": os.fspath(Path(gpkg).resolve()) if gpkg is not None else "", "vectors": list(layers),
-            "rasters": {k: [os.fspath(t.resolve()), os.fspath(q.resolve())] for k, (t, q) in todo_r.items()},
-            "out": os.fspath(out_dir)}), encoding="utf-8")
-        env = {**_clean_env(rt), "GDAL_PAM_ENABLED": "NO"}  # no .aux.xml beside the rasters
-        t0 = time.perf_counter()
-        try:
-            r = subprocess.run([py, "-c", _SCRIPT, os.fspath(spec_path)], capture_output=True, text=True,
-                               timeout=timeout_s, env=env)
-        except subprocess.TimeoutExpired:
-            return _nothing(f"QGIS did not finish within {timeout_s:g} s")
-        seconds = round(time.perf_counter() - t0, 2)
-        line = next((ln for ln in r.stdout.splitlines() if ln.startswith("GEOFIRE_RESULT ")), None)
-        if line is None:
-            return _nothing(f"QGIS exited with {r.returncode}: {r.stderr.strip()[-500:]}")
-        if r.returncode != 0:  # after the result: the SLDs are written, QGIS failed on the way out
-            log.info("the SLD export's QGIS exited with %d after its work: %s", r.returncode, r.stderr.strip()[-300:])
-        rep: dict[str, Any] = json.loads(line.removeprefix("GEOFIRE_RESULT "))
-        failed: dict[str, str] = {}
-        vectors = {n: Path(styles_dir) / f"{n}.sld" for n in layers}
-        written_v = _place(rep.get("vectors", {}), vectors, failed)
-        written_r = _place(rep.get("rasters", {}), {k: t.with_suffix(".sld") for k, (t, _q) in todo_r.items()},
-                           failed)
+        spec = sld_spec(gpkg, layers, todo, Path(rt))
+        run = run_child(py, [SLD_PART], {"sld": spec}, Path(rt), timeout_s=timeout_s, env=SLD_ENV)
+        return sld_report(run, layers, styles_dir, todo)
+
+
+def sld_todo(gpkg: str | os.PathLike[str] | None, layers: Sequence[str], rasters: Sequence[str | os.PathLike[str]]
+             ) -> tuple[dict[str, tuple[Path, Path]], dict[str, Any] | None]:
+    """The rasters to export (stem -> GeoTIFF, ``.qml``; those without a sidecar left out), and
+    the report of :func:`export_sld` when there is nothing to export (else None).
+
+    Raises
+    ------
+    ValueError
+        When ``layers`` are given without a GeoPackage.
+    """
+    if gpkg is None and layers:
+        raise ValueError("layers given without a GeoPackage")
+    todo_r = {Path(r).stem: (Path(r), Path(r).with_suffix(".qml")) for r in rasters}
+    todo_r = {k: v for k, v in todo_r.items() if v[1].exists()}
+    if not layers and not todo_r:
+        return todo_r, {"written": False, "reason": "no styled layer to export", "vectors": {}, "rasters": {},
+                        "failed": {}}
+    return todo_r, None
+
+
+def sld_spec(gpkg: str | os.PathLike[str] | None, layers: Sequence[str], todo: dict[str, tuple[Path, Path]],
+             workdir: Path) -> dict[str, Any]:
+    """What :data:`SLD_PART` reads (``spec["sld"]``); the child writes into ``workdir/sld``."""
+    out_dir = workdir / "sld"
+    out_dir.mkdir()
+    return {"gpkg": os.fspath(Path(gpkg).resolve()) if gpkg is not None else "", "vectors": list(layers),
+            "rasters": {k: [os.fspath(t.resolve()), os.fspath(q.resolve())] for k, (t, q) in todo.items()},
+            "out": os.fspath(out_dir)}
+
+
+def sld_report(run: ChildRun, layers: Sequence[str], styles_dir: str | os.PathLike[str],
+               todo: dict[str, tuple[Path, Path]]) -> dict[str, Any]:
+    """Check the SLDs the child wrote (while its folder exists), move the good ones into place
+    and return the report of :func:`export_sld`.
+
+    Parameters
+    ----------
+    run : ChildRun
+        The child that ran :data:`SLD_PART`.
+    layers : sequence of str
+        The GeoPackage layers asked for.
+    styles_dir : str or path-like
+        Where the vector layers' SLDs go.
+    todo : dict
+        :func:`sld_todo`'s rasters.
+
+    Returns
+    -------
+    dict
+        As :func:`export_sld` returns.
+    """
+    rep = run.result("GEOFIRE_SLD")
+    if rep is None:
+        return _nothing(run.why_not())
+    if run.returncode != 0:  # after the result: the SLDs are written, QGIS failed on the way out
+        log.info("the SLD export's QGIS exited with %d after its work: %s", run.returncode, run.stderr.strip()[-300:])
+    failed: dict[str, str] = {}
+    vectors = {n: Path(styles_dir) / f"{n}.sld" for n in layers}
+    written_v = _place(rep.get("vectors", {}), vectors, failed)
+    written_r = _place(rep.get("rasters", {}), {k: t.with_suffix(".sld") for k, (t, _q) in todo.items()}, failed)
     for name, reason in failed.items():
         log.warning("no SLD for %s: %s", name, reason)
     out: dict[str, Any] = {"written": bool(written_v or written_r), "qgis_version": rep.get("qgis_version", ""),
-                           "seconds": seconds, "vectors": written_v, "rasters": written_r, "failed": failed}
+                           "seconds": run.seconds, "vectors": written_v, "rasters": written_r, "failed": failed}
     if not out["written"]:
         out["reason"] = "QGIS exported no usable SLD"
     return out

@@ -268,19 +268,23 @@ def export_run(run_dir: str | Path, name: str, *, reference_time: datetime, synt
         crs = next(iter(layers.values())).crs
     _export_geojson(ex, layers)
     rasters, raster_styles, infos, s2 = _export_rasters(ex)
-    if ex.opts.sld:
-        _export_sld(ex, list(layers), rasters)
     extent = _extent(layers, [i.bounds for i in infos.values()])
     if ex.opts.qgis_project and (layers or raster_styles) and crs is not None and extent is not None:
         _export_project(ex, layers, styles, raster_styles, infos, crs, extent, observed_at)
-    if ex.opts.quicklooks:
-        _export_quicklooks(ex, layers, rasters, s2, observed_at)
-    if ex.opts.web_map and layers:
-        from geofire.export.webmap import write_web_map
+    # QGIS (SLD styles, map print) works in a child process: started now, it runs beside the
+    # quicklooks and the web map, and is waited for before validation.json
+    qgis = _start_qgis(ex, list(layers), rasters)
+    try:
+        if ex.opts.quicklooks:
+            _export_quicklooks(ex, layers, rasters, s2, observed_at)
+        if ex.opts.web_map and layers:
+            from geofire.export.webmap import write_web_map
 
-        ex.say("writing map.html")
-        ex.out.update(write_web_map(ex.run, layers, title=ex.opts.place or ex.name, synthetic=ex.synthetic,
-                                    reference_time=ex.reference_time, s2_stack=s2))
+            ex.say("writing map.html")
+            ex.out.update(write_web_map(ex.run, layers, title=ex.opts.place or ex.name, synthetic=ex.synthetic,
+                                        reference_time=ex.reference_time, s2_stack=s2))
+    finally:
+        _join_qgis(ex, qgis)
     problems = _write_validation(ex)
     if ex.opts.stac:
         _export_stac(ex, aoi_lonlat, crs, extent, observed_at)
@@ -389,8 +393,6 @@ def _export_project(ex: _Export, layers: Mapping[str, Any], styles: Mapping[str,
     ex.out["qgis_project"] = write_qgis_project(ex.run / f"{ex.name}.qgz", plist, title=title, crs=crs, extent=extent,
                                                 groups=[*GROUPS, "Rasters"], time_range=time_range,
                                                 layouts=_layouts(ex, crs, extent, layers, infos, observed_at, plist))
-    if ex.opts.print_map:
-        _print_map(ex)
 
 
 def _layouts(ex: _Export, crs: Any, extent: tuple[float, float, float, float], layers: Mapping[str, Any],
@@ -425,44 +427,83 @@ def _layouts(ex: _Export, crs: Any, extent: tuple[float, float, float, float], l
                           version=getattr(geofire, "__version__", ""))
 
 
-def _print_map(ex: _Export) -> None:
-    """``map.pdf`` and ``map.png`` (``map_pdf``, ``map_png``) of the project's map sheet, printed
-    by QGIS where it is installed; what happened goes into ``validation.json``."""
-    from geofire.export import qgis_render
+@dataclass
+class _Qgis:
+    """The export's QGIS work under way: the thread waiting on the child process, the keys of
+    ``ex.out`` written before it started, and whether it exports SLDs and prints the map."""
 
-    ex.say("printing the map sheet with QGIS")
-    rep = qgis_render.export_layout(ex.out["qgis_project"], ex.run / "map.pdf", ex.run / "map.png")
-    ex.report["map_sheet"] = rep
-    for key, f in (("map_pdf", "map.pdf"), ("map_png", "map.png")):
-        if rep.get("written") and (ex.run / f).exists():
-            ex.out[key] = ex.run / f
+    future: Any
+    before: list[str]
+    sld: bool
+    print_map: bool
 
 
-def _export_sld(ex: _Export, layers: Sequence[str], rasters: Sequence[Path]) -> None:
-    """SLD versions of the layers' styles, exported by QGIS where it is installed: one file per
-    vector layer in ``styles/`` (``sld_<layer>``), also put into the GeoPackage's ``styleSLD``
-    column, and ``rasters/<name>.sld`` beside each ``.qml`` (``sld_raster_<name>``); what
-    happened goes into ``validation.json`` (``sld``)."""
-    from geofire.export import qgis_sld
-    from geofire.export.gpkg import set_layer_sld
+def _start_qgis(ex: _Export, layers: Sequence[str], rasters: Sequence[Path]) -> _Qgis | None:
+    """Start the SLD export (with ``sld``: vector layers of the GeoPackage, rasters with their
+    ``.qml``) and the map sheet print (with ``print_map`` and a project) in one QGIS child
+    process, in a thread; None when there is nothing to do."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from geofire.export import qgis_child
 
     gpkg = ex.out.get("gpkg")
     names = list(layers) if gpkg is not None else []
-    if not names and not rasters:
+    sld = ex.opts.sld and bool(names or rasters)
+    project = ex.out.get("qgis_project") if ex.opts.print_map else None
+    if not sld and project is None:
+        return None
+    ex.say(" and ".join([w for w, on in (("writing SLD styles", sld), ("printing the map sheet", project))
+                         if on]) + " with QGIS")
+    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="geofire-qgis")
+    future = pool.submit(qgis_child.styles_and_map, gpkg=gpkg, layers=names, styles_dir=ex.run / "styles",
+                         rasters=rasters, sld=sld, project=project, pdf=ex.run / "map.pdf", png=ex.run / "map.png")
+    pool.shutdown(wait=False)  # the thread ends with its one task
+    return _Qgis(future, list(ex.out), sld, project is not None)
+
+
+def _join_qgis(ex: _Export, q: _Qgis | None) -> None:
+    """Wait for the QGIS child (its errors are raised here) and record what it wrote: the SLDs
+    (``sld_<layer>``, ``sld_raster_<name>``, also put into the GeoPackage's ``styleSLD`` column)
+    and ``map.pdf``/``map.png`` (``map_pdf``, ``map_png``), in ``ex.out`` where they would be had
+    they been written one after the other; what happened goes into ``validation.json`` (``sld``,
+    ``map_sheet``)."""
+    if q is None:
         return
-    ex.say("writing SLD styles with QGIS")
-    rep = qgis_sld.export_sld(gpkg, names, ex.run / "styles", rasters)
+    reps = q.future.result()
+    slds: dict[str, Path] = {}
+    if q.sld:
+        slds = _record_sld(ex, reps["sld"])
+    maps: dict[str, Path] = {}
+    if q.print_map:
+        rep = ex.report["map_sheet"] = reps["map_sheet"]
+        for key, f in (("map_pdf", "map.pdf"), ("map_png", "map.png")):
+            if rep.get("written") and (ex.run / f).exists():
+                maps[key] = ex.run / f
+    # the SLDs came before the project, the print right after it
+    before = [k for k in q.before if k != "qgis_project"]
+    project = [k for k in q.before if k == "qgis_project"]
+    order = [*before, *slds, *project, *maps, *(k for k in ex.out if k not in q.before)]
+    merged = {**ex.out, **slds, **maps}
+    ex.out = {k: merged[k] for k in order}
+
+
+def _record_sld(ex: _Export, rep: dict[str, Any]) -> dict[str, Path]:
+    """Put the SLDs QGIS exported into the GeoPackage's ``styleSLD`` column and the report;
+    returns them as outputs (``sld_<layer>``, ``sld_raster_<name>``)."""
+    from geofire.export.gpkg import set_layer_sld
+
+    gpkg = ex.out.get("gpkg")
     if gpkg is not None and rep["vectors"]:
         texts = {n: Path(p).read_text(encoding="utf-8") for n, p in rep["vectors"].items()}
         rep["gpkg_rows"] = set_layer_sld(gpkg, texts)
-    for n, p in rep["vectors"].items():
-        ex.out[f"sld_{n}"] = Path(p)
+    out = {f"sld_{n}": Path(p) for n, p in rep["vectors"].items()}
     for n, p in rep["rasters"].items():
         # an input raster outside the run folder gets its SLD beside it, but that is no output of the run
         if Path(p).resolve().is_relative_to(ex.run.resolve()):
-            ex.out[f"sld_raster_{n}"] = Path(p)
+            out[f"sld_raster_{n}"] = Path(p)
     ex.report["sld"] = {**rep, "vectors": {n: _rel(ex.run, p) for n, p in rep["vectors"].items()},
                         "rasters": {n: _rel(ex.run, p) for n, p in rep["rasters"].items()}}
+    return out
 
 
 def _rel(run: Path, p: Path) -> str:
