@@ -384,15 +384,15 @@ def build_road_graph(
     from geofire.roads.condition import apply_walk_slope, assess_condition
     from geofire.roads.graph_io import write_graph
     from geofire.roads.merge import merge_graphs, physical_edges, reproject_graph
-    from geofire.roads.skeleton import mask_to_graph
+    from geofire.roads.skeleton import mask_file_to_graph
     from geofire.roads.vector import graph_from_vectors
 
     if mask_path is None and vectors is None:
         raise ConfigError("the road graph needs a road mask (ortho) or road vectors")
     G_seg = G_vec = None
     if mask_path is not None:
-        m, grid = mask_on_metric_grid(mask_path, crs)
-        G_seg = mask_to_graph(m, grid, graph_params)
+        # read a strip of rows at a time: memory follows the strip, not the mask
+        G_seg, _ = mask_file_to_graph(mask_path, crs, graph_params)
         G_seg = reproject_graph(G_seg, crs)
     if vectors is not None:
         G_vec = graph_from_vectors(vectors.path, crs=crs, highway_types=vectors.highway_types,

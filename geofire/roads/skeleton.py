@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -37,7 +38,7 @@ import numpy as np
 
 from geofire.errors import ConfigError, InputDataError
 
-__all__ = ["GraphParams", "skeletonize_mask", "trace_skeleton", "mask_to_graph", "clean_graph"]
+__all__ = ["GraphParams", "skeletonize_mask", "trace_skeleton", "mask_to_graph", "mask_file_to_graph", "clean_graph"]
 
 log = logging.getLogger(__name__)
 
@@ -71,19 +72,14 @@ class GraphParams:
 
 
 def skeletonize_mask(mask: np.ndarray, *, min_blob_px: int = 20) -> np.ndarray:
-    """Boolean one-pixel skeleton of a road mask (holes < ``min_blob_px`` filled, blobs <
-    ``min_blob_px`` removed first)."""
-    from skimage.morphology import remove_small_holes, remove_small_objects, skeletonize
+    """Boolean one-pixel skeleton of a whole road mask (holes < ``min_blob_px`` filled, blobs <
+    ``min_blob_px`` removed first): the reference the strip-wise skeleton of
+    :mod:`geofire.roads.windowed` reproduces."""
+    from skimage.morphology import skeletonize
 
-    m = np.asarray(mask) > 0
-    if min_blob_px > 0:
-        try:  # scikit-image >= 0.26: max_size removes objects <= max_size
-            m = remove_small_holes(m, max_size=min_blob_px - 1)
-            m = remove_small_objects(m, max_size=min_blob_px - 1)
-        except TypeError:
-            m = remove_small_holes(m, area_threshold=min_blob_px)
-            m = remove_small_objects(m, min_size=min_blob_px)
-    return skeletonize(m)
+    from geofire.roads.windowed import clean_mask
+
+    return skeletonize(clean_mask(np.asarray(mask) > 0, min_blob_px))
 
 
 def _numba_trace() -> Any:
@@ -247,20 +243,102 @@ def trace_skeleton(skel: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int, n
 
 
 def mask_to_graph(mask: np.ndarray, grid: Any, params: GraphParams | None = None, *,
-                  valid: np.ndarray | None = None) -> nx.MultiDiGraph:
-    """Road mask (2-D, nonzero = road; 255 treated as no data) on ``grid`` -> cleaned road
-    graph in ``grid.crs``."""
+                  valid: np.ndarray | None = None, strips: Any = None) -> nx.MultiDiGraph:
+    """Road mask on ``grid`` -> cleaned road graph in ``grid.crs``.
+
+    The mask is skeletonised and traced in strips of rows (:mod:`geofire.roads.windowed`), the
+    same graph as one pass over the whole image; a mask that fits one strip is one window.
+
+    Parameters
+    ----------
+    mask : numpy.ndarray
+        2-D, nonzero = road; for uint8 255 = no data.
+    grid : GeoGrid
+        The mask's grid.
+    params : GraphParams, optional
+        Cleanup parameters.
+    valid : numpy.ndarray, optional
+        Boolean, same shape: pixels outside it are not road.
+    strips : StripParams, optional
+        Strip size and halo (:class:`geofire.roads.windowed.StripParams`).
+
+    Returns
+    -------
+    networkx.MultiDiGraph
+        The road graph (osmnx conventions).
+    """
+    from geofire.roads.windowed import array_reader, trace_mask
+
     prm = params or GraphParams()
     m = np.asarray(mask)
     if m.ndim != 2:
         raise InputDataError(f"road mask must be 2-D, got shape {m.shape}")
     if m.shape != grid.shape:
         raise InputDataError(f"road mask shape {m.shape} does not match its grid {grid.shape}")
-    road = (m > 0) & (m != 255) if m.dtype == np.uint8 else m > 0
-    if valid is not None:
-        road &= valid
-    skel = skeletonize_mask(road, min_blob_px=prm.min_blob_px)
-    nodes_rc, edges = trace_skeleton(skel)
+    read, shape = array_reader(m, valid)
+    return _graph_of_trace(*trace_mask(read, shape, prm.min_blob_px, strips), grid, prm)
+
+
+def mask_file_to_graph(mask_path: str | os.PathLike[str], crs: Any, params: GraphParams | None = None, *,
+                       strips: Any = None) -> tuple[nx.MultiDiGraph, Any]:
+    """Road mask GeoTIFF -> cleaned road graph, reading the mask a strip of rows at a time.
+
+    A mask in another CRS than ``crs`` (e.g. a lon/lat ortho) is read through a warped view
+    (nearest) onto the grid :func:`geofire.roads.pipeline.mask_on_metric_grid` would warp it to:
+    ``crs`` at the same pixel size in metres.
+
+    Parameters
+    ----------
+    mask_path : str or os.PathLike
+        Road mask raster, band 1 (nonzero = road; for uint8 255 = no data).
+    crs : Any
+        Processing CRS (projected, metres).
+    params : GraphParams, optional
+        Cleanup parameters.
+    strips : StripParams, optional
+        Strip size and halo (:class:`geofire.roads.windowed.StripParams`).
+
+    Returns
+    -------
+    tuple of (networkx.MultiDiGraph, GeoGrid)
+        The road graph in the mask's metric grid CRS, and that grid.
+
+    Raises
+    ------
+    InputDataError
+        If the file is not a readable raster.
+    """
+    from contextlib import ExitStack
+
+    from pyproj import CRS
+    from rasterio.enums import Resampling
+    from rasterio.vrt import WarpedVRT
+    from rasterio.warp import calculate_default_transform
+
+    from geofire.grid import GeoGrid, open_raster, reading_pixels
+    from geofire.roads.pipeline import _metric_res
+    from geofire.roads.windowed import raster_reader, trace_mask
+
+    prm = params or GraphParams()
+    dst = CRS.from_user_input(crs)
+    with ExitStack() as stack:
+        ds = stack.enter_context(open_raster(mask_path))
+        stack.enter_context(reading_pixels(mask_path))
+        grid = GeoGrid.from_dataset(ds)
+        if grid.crs != dst:
+            t, w, h = calculate_default_transform(grid.crs, dst, grid.width, grid.height, *grid.bounds,
+                                                  resolution=_metric_res(grid))
+            grid = GeoGrid(int(w), int(h), t, dst)
+            ds = stack.enter_context(WarpedVRT(ds, crs=dst, transform=t, width=int(w), height=int(h),
+                                               resampling=Resampling.nearest, src_nodata=255, nodata=255))
+        read, shape = raster_reader(ds)
+        traced = trace_mask(read, shape, prm.min_blob_px, strips)
+    return _graph_of_trace(*traced, grid, prm), grid
+
+
+def _graph_of_trace(nodes_rc: np.ndarray, edges: list[tuple[int, int, np.ndarray]], grid: Any,
+                    prm: GraphParams) -> nx.MultiDiGraph:
+    """Traced pixel graph -> georeferenced (pixel centres), cleaned graph."""
     G = nx.MultiGraph()
     nx_, ny_ = grid.pixel_to_map(nodes_rc[:, 0], nodes_rc[:, 1])
     for i in range(len(nodes_rc)):
