@@ -146,6 +146,9 @@ class BlockWriter:
             self.abort()
 
 
+#: Strip height (rows) of an ingest that feeds a :class:`StripConsumer` on an aligned grid.
+CONSUMER_STRIP_ROWS = 512
+
 #: GDAL block cache (MB) for block-wise work: bounded, so peak memory does not depend on the
 #: grid size (GDAL's default is 5 % of the machine's RAM).
 GDAL_CACHE_MB = 256
@@ -203,9 +206,8 @@ def _ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pa
     tags = source.info.tags()
     tags.update(extra_tags or {})
     any_data = False
-    strips = list(iter_strips(grid, block))
     halo = consumer.halo if consumer is not None else 0
-    if consumer is not None and len(strips) > 1 and block < 2 * halo:
+    if consumer is not None and grid.height > block and block < 2 * halo:
         raise ValueError(f"ingest: a block of {block} rows is too small for a halo of {halo} rows "
                          f"(at least {2 * halo})")
     with ExitStack() as stack:
@@ -215,6 +217,12 @@ def _ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pa
         if source.scl is not None:
             readers.append(stack.enter_context(BandReader(source.scl, grid, resampling=Resampling.nearest,
                                                           as_reflectance=False)))
+        if consumer is not None and all(r.aligned is not None for r in readers):
+            # a consumer holds two strip buffers: half-height strips keep the pass's memory near the
+            # ingest's. On an aligned grid each pixel is resampled on its own, so the stack is the
+            # same whatever the strips' height (the warper's may depend on its windows: left alone)
+            block = max(min(block, CONSUMER_STRIP_ROWS), 2 * halo)
+        strips = list(iter_strips(grid, block))
         # work files, tiled, no overviews (read back block by block, never displayed). The stack is
         # not compressed: float reflectance with its noisy low bits shrinks only to ~70 % under
         # ZSTD + predictor, for ~4x the CPU time of writing and reading it back plain
