@@ -302,10 +302,10 @@ def scaling(sides: list[int], figure: Path) -> list[dict]:
                     for x in xs:
                         torch.sigmoid(model(x))
 
-            plain()  # warm-up (first-call allocations at this batch shape)
-            # interleaved, best of each (one of each on the largest): the load moves both alike
+            plain(xs[:1])  # warm-up (first-call allocations at this batch shape)
+            # interleaved, best of two each: the load moves both alike
             b = g = float("inf")
-            for _ in range(2 if side * side <= 2048 * 2048 else 1):
+            for _ in range(2):
                 b = min(b, best_of(plain))
                 g = min(g, best_of(lambda im=img: predict_array(im, pred, tile=tile, overlap=overlap)))
             mp = side * side / 1e6
