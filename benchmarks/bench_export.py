@@ -9,7 +9,7 @@ exponent of seconds against features (log-log least squares) and draws
 ``docs/img/benchmarks/export.png``. ``--share`` prints each run folder's step seconds (from its
 ``manifest.json``) and the export step's share of the steps' total. ``--phases`` reruns only the
 export step of a workflow (``geofire run WORKFLOW --from export --out OUT``, the earlier steps
-from the cache) and prints the wall seconds of each of its phases: the files, each QGIS child
+from the cache) and prints the wall seconds of each of its phases: the files, the QGIS child
 process, each quicklook, the web map; phases that run beside each other overlap.
 """
 
@@ -129,9 +129,8 @@ PHASES = (
     ("geofire.export.run", "_export_geojson", "fire.geojson + checks"),
     ("geofire.export.run", "_export_rasters", "COG checks + .qml"),
     ("geofire.export.qgis_render", "qgis_python", "QGIS probe (child process)"),
-    ("geofire.export.qgis_sld", "export_sld", "SLD (QGIS child process)"),
     ("geofire.export.qgis_project", "write_qgis_project", "QGIS project .qgz"),
-    ("geofire.export.qgis_render", "export_layout", "map sheet print (QGIS child process)"),
+    ("geofire.export.qgis_child", "styles_and_map", "QGIS child: SLD + map print (beside the rest)"),
     ("geofire.export.run", "_export_quicklooks", "quicklooks, all (incl. matplotlib import)"),
     ("geofire.export.quicklooks", "s2_views", "  quicklook s2_views"),
     ("geofire.export.quicklooks", "road_condition", "  quicklook road_condition"),
@@ -167,7 +166,7 @@ def export_phases(workflow: Path, out: Path) -> dict[str, float]:
         return wrapper
 
     # the modules that import a timed name with "from x import name" see the wrapper too
-    users = ("geofire.export.qgis_sld", "geofire.export.run", "geofire.stages.outputs_steps")
+    users = ("geofire.export.qgis_sld", "geofire.export.qgis_child", "geofire.export.run", "geofire.stages.outputs_steps")
     for mod_name, attr, phase in PHASES:
         mod = importlib.import_module(mod_name)
         fn = getattr(mod, attr)

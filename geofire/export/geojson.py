@@ -22,12 +22,13 @@ from __future__ import annotations
 
 import datetime as _dt
 import decimal
+import functools
 import json
 import logging
 import math
 import os
 import re
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -149,6 +150,18 @@ def _bbox_of(geoms: Iterable[Any]) -> list[float] | None:
 
 
 _NUMBER_RE = re.compile(r"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?")
+#: The same numbers as one group: ``split`` gives text, number, text, ..., text.
+_NUMBER_SPLIT = re.compile(f"({_NUMBER_RE.pattern})")
+
+
+@functools.cache
+def _plain_number(precision: int) -> Callable[[str], Any]:
+    """A test (``fullmatch``) for number texts that ``repr(round(float(s), precision))`` gives
+    back unchanged: a non-zero integer part of at most 8 digits (at most 15 significant digits in
+    all, so the text is the shortest that gives its double, and no exponent form), at most
+    ``precision`` decimals, the last one not 0 unless it is the only one."""
+    last = "0" if precision == 0 else rf"(?:0|\d{{0,{precision - 1}}}[1-9])"
+    return re.compile(rf"-?[1-9]\d{{0,7}}\.{last}").fullmatch
 
 
 def _geometry_texts(geoms: np.ndarray, precision: int) -> list[str | None]:
@@ -161,12 +174,18 @@ def _geometry_texts(geoms: np.ndarray, precision: int) -> list[str | None]:
     if present.any():
         texts = shapely.to_geojson(geoms[present])
 
-        def rnd(m: re.Match[str]) -> str:
-            v = round(float(m.group()), precision)
-            return repr(v) if math.isfinite(v) else m.group()
+        plain = _plain_number(precision)
+
+        def rnd(s: str) -> str:
+            if plain(s):  # already what round + repr would give (most coordinates)
+                return s
+            v = round(float(s), precision)
+            return repr(v) if math.isfinite(v) else s
 
         for i, t in zip(np.flatnonzero(present), texts, strict=True):
-            out[int(i)] = _NUMBER_RE.sub(rnd, str(t))
+            pieces = _NUMBER_SPLIT.split(str(t))  # text, number, text, ..., text
+            pieces[1::2] = [rnd(s) for s in pieces[1::2]]
+            out[int(i)] = "".join(pieces)
     return out
 
 

@@ -206,11 +206,22 @@ def _segments(geoms: Any) -> list[np.ndarray]:
 
 
 
+#: While :func:`draw_all` draws (one dict per call under way): id of a road layer -> (the layer,
+#: its segments). Its figures draw the same roads up to 15 times; the geometries are converted once.
+_SEGMENT_CACHE: list[dict[int, tuple[Any, dict[str, list[np.ndarray]]]]] = []
+
+
 def _edge_segments(edges: Any) -> dict[str, list[np.ndarray]]:
     if edges is None or not len(edges):
         return {}
+    cache = _SEGMENT_CACHE[-1] if _SEGMENT_CACHE else None
+    if cache is not None and id(edges) in cache:
+        return cache[id(edges)][1]
     cond = edges["condition"].to_numpy() if "condition" in edges else None
-    return F.road_segments(edges.geometry.values, cond)
+    segs = F.road_segments(edges.geometry.values, cond)
+    if cache is not None:
+        cache[id(edges)] = (edges, segs)  # the layer held: its id stays its own while cached
+    return segs
 
 
 def _draw_roads(ax: Any, edges: Any, *, poor_casing: str = C["road_casing"], lw: float = 1.6,
@@ -542,7 +553,7 @@ def static_routes(routes: Any, edges: Any) -> Any:
             continue
         if not G.has_edge(u, v) or G[u][v]["w"] > w:
             G.add_edge(u, v, w=float(w), geometry=g)
-        c = list(g.coords)
+        c = g.coords  # only its ends: no list of every vertex
         ends.setdefault(u, c[0][:2])
         ends.setdefault(v, c[-1][:2])
     if not ends:
@@ -1065,8 +1076,12 @@ def draw_all(run_dir: Path, layers: Mapping[str, Any], *, rasters: Sequence[Path
         jobs.append(("animation_fire_routes", lambda: fire_route_gif(
             qdir / "map_fire_routes.gif", fire, layers, crs=crs, synthetic=synthetic, reference_time=reference_time,
             extent=extent, source=src, frames=frames, frame_ms=frame_ms, name=name)))
-    for key, job in jobs:
-        p = job()
-        if p is not None:
-            out[key] = p
+    _SEGMENT_CACHE.append({})
+    try:
+        for key, job in jobs:
+            p = job()
+            if p is not None:
+                out[key] = p
+    finally:
+        _SEGMENT_CACHE.pop()
     return out

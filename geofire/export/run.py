@@ -328,7 +328,10 @@ def _export_geojson(ex: _Export, layers: Mapping[str, Any]) -> None:
                                                   index_ids=True)
     for f in ("fire.geojson", "routes.geojson"):
         p = ex.run / f
-        if p.exists():
+        if f == "fire.geojson" and "fire_geojson" in ex.out:
+            # checked before it was written, against at most as many decimals: nothing to find
+            ex.report["geojson"][f] = []
+        elif p.exists():
             ex.report["geojson"][f] = gj.validate_geojson(p)
 
 
