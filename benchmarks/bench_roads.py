@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import tempfile
@@ -266,13 +267,15 @@ def _graph_cases(quick: bool) -> list[dict]:
              "baseline_s": b, "ratio": b / g, "nodes": G.number_of_nodes(), "edges": G.number_of_edges()}]
 
 
-def scaling(sides: list[int], figure: Path) -> list[dict]:
+def scaling(sides: list[int], figure: Path, sweeps: int = 2) -> list[dict]:
     """Seconds and MPix/s of the bundled model per square image side, geofire's engine against
     plain torch over the same batches of the same tiles (2 threads); writes the log-log figure.
 
     Plain torch gets each strip's tiles cut, padded and normalised beforehand and batched as the
     engine batches them (per strip, ``batch_size`` at a time), so the gap is the engine's own
-    work: cutting, padding, normalising and blending.
+    work: cutting, padding, normalising and blending. The sizes are swept ``sweeps`` times, each
+    size timed once per sweep with both interleaved, and the best of each kept: on a loaded
+    machine a burst of load then spreads over the sizes instead of bending one end of the curve.
     """
     import torch
     from _scaling import loglog_figure
@@ -285,43 +288,46 @@ def scaling(sides: list[int], figure: Path) -> list[dict]:
     pred = TorchPredictor(model, batch_size=batch)
     threads = torch.get_num_threads()
     torch.set_num_threads(2)
-    rows: list[dict] = []
-    series: dict[str, tuple[list[float], list[float]]] = {"geofire engine": ([], []), "plain torch": ([], [])}
+    best = {side: [math.inf, math.inf] for side in sides}  # geofire, plain torch
+    n_tiles = {}
     try:
-        for side in sides:
-            img = np.random.default_rng(side).uniform(0, 255, (3, side, side)).astype(np.float32)
-            rows0, cols0, _ = _tiling((side, side), tile, overlap)
-            xs = []
-            for r0 in rows0:
-                strip = [_pad_tile(img[:, r0:r0 + tile, c0:c0 + tile], tile) for c0 in cols0]
-                xs += [torch.from_numpy(np.stack(strip[i:i + batch])) / 255.0 * 3.2 - 1.6
-                       for i in range(0, len(strip), batch)]
+        for sweep in range(sweeps):
+            for side in sides:
+                img = np.random.default_rng(side).uniform(0, 255, (3, side, side)).astype(np.float32)
+                rows0, cols0, _ = _tiling((side, side), tile, overlap)
+                n_tiles[side] = len(rows0) * len(cols0)
+                xs = []
+                for r0 in rows0:
+                    strip = [_pad_tile(img[:, r0:r0 + tile, c0:c0 + tile], tile) for c0 in cols0]
+                    xs += [torch.from_numpy(np.stack(strip[i:i + batch])) / 255.0 * 3.2 - 1.6
+                           for i in range(0, len(strip), batch)]
 
-            def plain(xs: list = xs) -> None:
-                with torch.inference_mode():
-                    for x in xs:
-                        torch.sigmoid(model(x))
+                def plain(xs: list = xs) -> None:
+                    with torch.inference_mode():
+                        for x in xs:
+                            torch.sigmoid(model(x))
 
-            plain(xs[:1])  # warm-up (first-call allocations at this batch shape)
-            # interleaved, best of two each: the load moves both alike
-            b = g = float("inf")
-            for _ in range(2):
-                b = min(b, best_of(plain))
-                g = min(g, best_of(lambda im=img: predict_array(im, pred, tile=tile, overlap=overlap)))
-            mp = side * side / 1e6
-            rows.append({"side": side, "mpix": round(mp, 3), "tiles": len(rows0) * len(cols0),
-                         "geofire_s": round(g, 3), "plain_s": round(b, 3), "geofire_mp_per_s": round(mp / g, 4),
-                         "plain_mp_per_s": round(mp / b, 4), "overhead": round(g / b, 3)})
-            series["geofire engine"][0].append(mp)
-            series["geofire engine"][1].append(g)
-            series["plain torch"][0].append(mp)
-            series["plain torch"][1].append(b)
-            print(json.dumps(rows[-1]), flush=True)
-            del xs, img
+                plain(xs[:1])  # warm-up (first-call allocations at this batch shape)
+                b = best_of(plain)
+                g = best_of(lambda im=img: predict_array(im, pred, tile=tile, overlap=overlap))
+                best[side] = [min(best[side][0], g), min(best[side][1], b)]
+                print(json.dumps({"sweep": sweep, "side": side, "geofire_s": round(g, 3), "plain_s": round(b, 3)}),
+                      flush=True)
+                del xs, img
     finally:
         torch.set_num_threads(threads)
-    loglog_figure(figure, series, xlabel="image size (MPix)",
-                  title=f"Road inference, bundled model, tiles {tile} overlap {overlap}, batch {batch}, 2 threads")
+    rows = []
+    for side, (g, b) in best.items():
+        mp = side * side / 1e6
+        rows.append({"side": side, "mpix": round(mp, 3), "tiles": n_tiles[side], "geofire_s": round(g, 3),
+                     "plain_s": round(b, 3), "geofire_mp_per_s": round(mp / g, 4), "plain_mp_per_s": round(mp / b, 4),
+                     "overhead": round(g / b, 3)})
+        print(json.dumps(rows[-1]), flush=True)
+    mpix = [side * side / 1e6 for side in sides]
+    loglog_figure(figure, {"geofire engine": (mpix, [best[s][0] for s in sides]),
+                           "plain torch": (mpix, [best[s][1] for s in sides])}, xlabel="image size (MPix)",
+                  title=f"Road inference, bundled model, tiles {tile} overlap {overlap}, batch {batch}, 2 threads, "
+                        f"best of {sweeps}")
     return rows
 
 
@@ -336,6 +342,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scaling", action="store_true",
                     help="inference seconds vs image size, geofire vs plain torch; writes the figure and stops")
     ap.add_argument("--sizes", type=int, nargs="*", help="image sides for --scaling (default 512 ... 4096)")
+    ap.add_argument("--sweeps", type=int, default=2, help="--scaling: sweeps over the sizes, best of each kept")
     ap.add_argument("--figure", type=Path,
                     default=Path(__file__).resolve().parents[1] / "docs" / "img" / "benchmarks" / "road_inference.png")
     args = ap.parse_args(argv)
@@ -343,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
         _child(*args.child)
         return 0
     if args.scaling:
-        scaling(args.sizes or [512, 1024, 2048, 4096], args.figure)
+        scaling(args.sizes or [512, 1024, 2048, 4096], args.figure, args.sweeps)
         return 0
     for row in cases(args.quick):
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
