@@ -5,24 +5,27 @@ The road network, the vehicles and the fire's closing times are plain data
 SUMO plain XML, builds the network with ``netconvert``, and steps the simulation in-process
 with ``libsumo``:
 
-* every vehicle drives to the nearest *open* shelter by current travel time: the shelters are
-  the sink edges of one SUMO traffic assignment zone (TAZ), and the rerouting device
-  re-plans every ``reroute_period_s`` against the measured travel times;
+* every vehicle drives to the nearest *open* shelter by current travel time. The routes come
+  from this module, not from SUMO's rerouting device: one backward shortest-path search from the
+  open shelters per re-planning period gives every road's best next road for all vehicles at
+  once (:mod:`geofire.evacuation.replan`; SUMO's device searched once per vehicle and re-plan,
+  three quarters of the simulation's time with 10 000 vehicles). A vehicle gets its route when
+  it leaves, a new one every ``reroute_period_s`` when the path from its road has changed, and
+  at once after a road or a shelter closes; SUMO drives it (car following, lane changes,
+  junctions);
 * a road **closes** at its fire arrival minus the safety margin: a SUMO rerouter closes it to
-  cars (``closingReroute``), so no vehicle enters it any more; vehicles entering it or a road
-  into it are re-routed at once and the routers go around it (or a vehicle waits at the closed
-  road when no way round exists);
+  cars (``closingReroute``), so no vehicle enters it any more; the routes are re-planned round
+  it one step before (a vehicle with no way round waits at the closed road);
 * a vehicle still **on** a road when the fire reaches it, or still waiting at home / at the
   entry of its first road when the fire reaches that road, is counted **caught** and taken out
   of the simulation; so is a vehicle whose own road has closed before it leaves (it departs
   inside the safety margin of the fire);
 * a shelter with a capacity closes its entry once that many vehicles have arrived;
 * a vehicle whose departure comes when no open road leads from its home to any open shelter
-  (the fire has closed every way out) is **held** at home, never handed to SUMO (SUMO 1.28
-  crashes inserting a vehicle bound for its shelter zone when no route exists): it stays
-  ``travelling`` until the fire reaches its road, then it is caught there. The check (a
-  breadth-first search from the open shelters back along the open roads, redone after a
-  closure) runs when a vehicle becomes due and again, for those still waiting, after every
+  (the fire has closed every way out) is **held** at home, never handed to SUMO: it stays
+  ``travelling`` until the fire reaches its road, then it is caught there. The way out is
+  searched on SUMO's own connections (a turn the network does not build is no way), when a
+  vehicle becomes due and again, for those still waiting to enter the network, after every
   closure.
 
 Every vehicle ends ``safe`` (entered a shelter), ``caught`` or ``travelling`` (still on the road
@@ -62,7 +65,13 @@ log = logging.getLogger(__name__)
 #: Edge-id prefix of the connector from a shelter's node into its sink (one per shelter).
 SINK_PREFIX = "shelter:"
 _VCLASS = "passenger"
-_TAZ = "shelters"
+_VTYPE = "car"
+#: Length (m) and speed (m/s) of the connector from a shelter's node into its sink: faster than
+#: any road, so nobody brakes into it and a shelter's entry is never the bottleneck (at 10 m/s it
+#: was: a lane at 10 m/s carries 0.43 vehicles/s, one at 20 m/s 0.51)
+_SINK_LENGTH_M, _SINK_SPEED_MPS = 100.0, 40.0
+#: libsumo's variable ids of a vehicle's road and speed (its subscriptions)
+_ROAD, _SPEED = 0x50, 0x40
 #: End of a closure (they are for good), s.
 _FOREVER_S = 1.0e9
 
@@ -173,13 +182,10 @@ class TrafficParams:
     sigma
         Krauss driver imperfection (0 = deterministic driving, SUMO's default is 0.5).
     reroute_period_s
-        How often each vehicle re-plans its way to the nearest open shelter on the current
-        travel times, s. A vehicle bound for a road the fire has closed re-routes when it
-        reaches a road leading into it, whatever the period. Re-planning is most of the
-        simulation's cost (SUMO's Dijkstra router takes about three quarters of it): every 5 min
-        instead of every minute halves the time of 10 000 vehicles on a 10 000-node network, but
-        drivers then spread more slowly over parallel roads as queues grow
-        (``docs/evacuation.md``).
+        How often the vehicles re-plan their way to the nearest open shelter on the current
+        travel times, s (at once, whatever the period, after a road or a shelter closes). All
+        vehicles re-plan on the same shortest-path tree (:mod:`geofire.evacuation.replan`): one
+        search per period, not one per vehicle.
     end_s
         End of the simulated window, s since the reference time.
     load_interval_s
@@ -187,9 +193,14 @@ class TrafficParams:
     seed
         SUMO's random seed.
     route_noise
-        Each route search scales every edge's travel time by a random factor in
-        ``[1, route_noise]`` (SUMO ``--weights.random-factor``): drivers spread over routes of
-        nearly the same time instead of all taking one (1 = no noise).
+        Each vehicle scales the travel time of each road it may turn into by its own fixed
+        random factor in ``[1, route_noise]`` (SUMO's ``--weights.random-factor`` draws one per
+        road and search): drivers spread over routes of nearly the same time instead of all
+        taking one (1 = every vehicle takes the shortest path).
+    speed_sample_s, speed_window_s
+        The travel times the vehicles re-plan on: each road's mean speed (of the vehicles on it;
+        free-flow when empty) sampled every ``speed_sample_s`` and averaged over the last
+        ``speed_window_s``, s.
     closure_step_s
         Roads close at their closing time rounded down to a multiple of this, s (at most this
         early, never late): the roads closing in one step share one SUMO rerouter, which keeps
@@ -210,6 +221,8 @@ class TrafficParams:
     step_s: float = 0.5
     route_noise: float = 1.2
     closure_step_s: float = 60.0
+    speed_sample_s: float = 10.0
+    speed_window_s: float = 180.0
 
 
 def lane_capacity_vps(speed_mps: float, p: TrafficParams) -> float:
@@ -332,8 +345,13 @@ def _shape(link: SimLink) -> str:
     return " ".join(f"{x:.2f},{y:.2f}" for x, y in link.shape)
 
 
+def _entry_lanes(net: SimNetwork, sink: SinkSpec) -> int:
+    """Lanes of a shelter's entry: as many as the roads into its node bring (at least 3)."""
+    return max(3, sum(max(1, int(ln.lanes)) for ln in net.links if ln.v == sink.node))
+
+
 def _write_plain(d: Path, net: SimNetwork, sinks: Sequence[SinkSpec]) -> None:
-    """Nodes, edges (with the shelter connectors) and the TAZ as SUMO plain XML."""
+    """Nodes and edges (with the shelter connectors) as SUMO plain XML."""
     with open(d / "net.nod.xml", "w") as f:
         f.write("<nodes>\n")
         at_shelter = {s.node for s in sinks}
@@ -354,14 +372,9 @@ def _write_plain(d: Path, net: SimNetwork, sinks: Sequence[SinkSpec]) -> None:
                     f'length="{max(ln.length_m, 0.1):.2f}"{shape}/>\n')
         for s in sinks:
             f.write(f'  <edge id={quoteattr(SINK_PREFIX + s.id)} from={quoteattr(s.node)} '
-                    f'to={quoteattr(SINK_PREFIX + s.id + ":end")} numLanes="3" speed="10" length="100"/>\n')
+                    f'to={quoteattr(SINK_PREFIX + s.id + ":end")} numLanes="{_entry_lanes(net, s)}" '
+                    f'speed="{_SINK_SPEED_MPS:g}" length="{_SINK_LENGTH_M:g}"/>\n')
         f.write("</edges>\n")
-    with open(d / "taz.add.xml", "w") as f:
-        sinks_xml = " ".join(SINK_PREFIX + s.id for s in sinks)
-        f.write(f'<additional>\n  <taz id="{_TAZ}">\n')
-        for s in sinks:
-            f.write(f'    <tazSink id={quoteattr(SINK_PREFIX + s.id)} weight="1"/>\n')
-        f.write(f"  </taz>\n</additional>\n<!-- {sinks_xml} -->\n")
 
 
 #: Built networks of this process by the digest of their plain XML: the plans of one run share
@@ -458,44 +471,63 @@ def _write_closures(d: Path, net: SimNetwork) -> None:
         f.write("</additional>\n")
 
 
-def _write_demand(d: Path, trips: Sequence[Trip], p: TrafficParams) -> None:
-    with open(d / "trips.rou.xml", "w") as f:
-        f.write("<routes>\n")
-        f.write(f'  <vType id="car" vClass="{_VCLASS}" tau="{p.headway_s}" length="{p.vehicle_length_m}" '
-                f'minGap="{p.min_gap_m}" sigma="{p.sigma}" speedFactor="1" speedDev="0"/>\n')
-        for t in sorted(trips, key=lambda t: (t.depart_s, t.id)):
-            f.write(f'  <trip id={quoteattr(t.id)} type="car" depart="{max(t.depart_s, 0.0):.1f}" '
-                    f'from={quoteattr(t.origin)} toTaz="{_TAZ}" departLane="best" departSpeed="max"/>\n')
-        f.write("</routes>\n")
+def _write_demand(d: Path, p: TrafficParams) -> None:
+    """The vehicle type and the road-load statistics; the vehicles are added as they leave."""
+    with open(d / "types.rou.xml", "w") as f:
+        f.write(f'<routes>\n  <vType id="{_VTYPE}" vClass="{_VCLASS}" tau="{p.headway_s}" '
+                f'length="{p.vehicle_length_m}" minGap="{p.min_gap_m}" sigma="{p.sigma}" speedFactor="1" '
+                'speedDev="0"/>\n</routes>\n')
     with open(d / "edgedata.add.xml", "w") as f:
         f.write(f'<additional>\n  <edgeData id="load" period="{p.load_interval_s:g}" file="edgedata.xml" '
                 'excludeEmpty="true" withInternal="false"/>\n</additional>\n')
 
 
 class _Run:
-    """The stepping loop: closures, caught vehicles, shelter capacities."""
+    """The stepping loop: departures, re-planning, closures, caught vehicles, shelter capacities.
+
+    Every vehicle drives a route to the nearest open shelter entry that this loop gives it from
+    one shared shortest-path tree (:class:`geofire.evacuation.replan.ShelterTree`) on the current
+    travel times: when it leaves, every ``reroute_period_s`` after (when its route changed) and
+    at once after a road or a shelter closes. A closure is applied one step
+    before SUMO's rerouter closes the road, so no route still leads over it when it closes (the
+    rerouter re-routes only vehicles whose route contains a closed road).
+    """
 
     def __init__(self, traci: Any, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec],
-                 connections: Sequence[tuple[str, str]], step_s: float = 1.0) -> None:
+                 connections: Sequence[tuple[str, str]], p: TrafficParams) -> None:
+        from geofire.evacuation.replan import EdgeSpeeds, ShelterTree
+
         self.t = traci
-        self.step_s = step_s
+        self.p = p
+        self.step_s = p.step_s
         close_of = {ln.id: ln.close_s for ln in net.links}
-        # the vehicles SUMO loads (simulate leaves out those whose road closed before they leave)
+        # vehicles whose own road is closed by the fire before they leave are caught at home
+        # and never loaded; the others are added to SUMO when they are due
         self.due = sorted((t.depart_s, t.id) for t in trips if close_of[t.origin] > t.depart_s)
+        self.depart_s = {t.id: t.depart_s for t in trips}
         self.di = 0
         self.held: set[str] = set()
-        # the way out: roads from which SUMO's own connections (a turn the network does not build
-        # is no way) lead over open roads to an open shelter; recomputed after a closure when a
-        # vehicle needs it (closures are for good)
+        # the roads (and shelter entries) of SUMO's network and its connections (a turn the
+        # network does not build is no way)
         edges = [ln.id for ln in net.links] + [SINK_PREFIX + s.id for s in sinks]
         self.edge_index = {e: i for i, e in enumerate(edges)}
+        self.edge_names = np.array(edges, dtype=object)
         pairs = [(self.edge_index[a], self.edge_index[b]) for a, b in connections
                  if a in self.edge_index and b in self.edge_index]
-        self.conn_from = np.array([a for a, _ in pairs], dtype=np.int64)
-        self.conn_to = np.array([b for _, b in pairs], dtype=np.int64)
+        conn_from = np.array([a for a, _ in pairs], dtype=np.int64)
+        conn_to = np.array([b for _, b in pairs], dtype=np.int64)
         self.open = np.ones(len(edges), dtype=bool)
-        self.sink_edges = [self.edge_index[SINK_PREFIX + s.id] for s in sinks]
-        self.reach: np.ndarray | None = None
+        self.sink_edges = np.array([self.edge_index[SINK_PREFIX + s.id] for s in sinks], dtype=np.int64)
+        self.length_m = np.array([max(ln.length_m, 0.1) for ln in net.links] + [_SINK_LENGTH_M] * len(sinks))
+        free = np.array([ln.speed_mps for ln in net.links] + [_SINK_SPEED_MPS] * len(sinks))
+        self.tree = ShelterTree(conn_from, conn_to, len(edges), self.sink_edges)
+        self.speeds = EdgeSpeeds(free, max(1, round(p.speed_window_s / p.speed_sample_s)))
+        self.reach: np.ndarray | None = None  # recomputed after a closure
+        self.next_replan = 0.0
+        self.next_sample = p.speed_sample_s
+        # each vehicle's own random factors per road (its route choice among near-equal ones)
+        self.key = {t.id: i + (int(p.seed) << 32) for i, t in enumerate(trips)}
+        self.route_of: dict[str, np.ndarray] = {}  # the route each vehicle was last given
         self.res = SimResult()
         self.close = sorted((ln.close_s, ln.id) for ln in net.links if math.isfinite(ln.close_s))
         self.burn = sorted((ln.burn_s, ln.id) for ln in net.links if math.isfinite(ln.burn_s))
@@ -503,10 +535,11 @@ class _Run:
         self.origin = {t.id: t.origin for t in trips}
         self.ci = self.bi = 0
         self.sinks = {SINK_PREFIX + s.id: s for s in sinks}
+        self.entry_lanes = {SINK_PREFIX + s.id: _entry_lanes(net, s) for s in sinks}
         self.arrived_at: dict[str, int] = {s.id: 0 for s in sinks}
         self.departed: set[str] = set()  # left home: on the road, safe or caught there
         self.res.status = {t.id: "travelling" for t in trips}
-        for t in trips:  # their own road is closed by the fire before they leave (never loaded)
+        for t in trips:
             if close_of[t.origin] <= t.depart_s:
                 self.res.status[t.id] = "caught"
                 self.res.caught[t.id] = (t.depart_s, t.origin)
@@ -515,31 +548,81 @@ class _Run:
         for i in range(lanes):
             self.t.lane.setDisallowed(f"{edge}_{i}", [_VCLASS])
 
+    def _replan(self) -> None:
+        """A new tree on the current travel times and open roads; a new route for every vehicle
+        whose route from its road has changed (on the road, or waiting to enter its first road)."""
+        t = self.t
+        self.tree.update(self.length_m / self.speeds.speed(), self.open)
+        self.reach = self.tree.reachable()
+        vehicles: list[str] = []
+        roads: list[int] = []
+        for v, r in t.vehicle.getAllSubscriptionResults().items():
+            i = self.edge_index.get(r.get(_ROAD, ""))
+            if i is not None and self.res.status.get(v) == "travelling":
+                vehicles.append(v)
+                roads.append(i)
+        for v in t.simulation.getPendingVehicles():
+            if v in self.route_of and self.res.status.get(v) == "travelling":
+                vehicles.append(v)
+                roads.append(self.edge_index[self.origin[v]])
+        road = np.array(roads, dtype=np.int64)
+        go = np.flatnonzero(self.tree.onward()[road] & ~self.tree.is_entry[road]) if road.size else road
+        if not go.size:
+            return
+        keys = np.array([self.key[vehicles[k]] for k in go], dtype=np.int64)
+        for k, route in zip(go, self.tree.routes(keys, road[go], self.p.route_noise), strict=True):
+            v = vehicles[k]
+            old = self.route_of.get(v)
+            if old is not None:
+                at = np.flatnonzero(old == route[0])
+                if at.size and np.array_equal(old[at[0]:], route):
+                    continue
+            try:
+                t.vehicle.setRoute(v, self.edge_names[route].tolist())
+            except Exception:  # noqa: BLE001 - left the network within this step
+                log.debug("vehicle %s not re-routed", v)
+                continue
+            self.route_of[v] = route
+
+    def _sample_speeds(self) -> None:
+        roads: list[int] = []
+        speeds: list[float] = []
+        for r in self.t.vehicle.getAllSubscriptionResults().values():
+            i = self.edge_index.get(r.get(_ROAD, ""))
+            if i is not None:
+                roads.append(i)
+                speeds.append(r[_SPEED])
+        self.speeds.sample(np.array(roads, dtype=np.int64), np.array(speeds, dtype=np.float64))
+
     def _way_out(self, edge: str) -> bool:
         """``edge`` is open and SUMO's connections lead from it over open roads to an open shelter."""
         if self.reach is None:
-            from scipy.sparse import csr_matrix
-            from scipy.sparse.csgraph import breadth_first_order
-
-            n = self.open.size + 1  # the edges and a root joined to every open shelter's entry
-            use = self.open[self.conn_from] & self.open[self.conn_to]
-            src = np.array([e for e in self.sink_edges if self.open[e]], dtype=np.int64)
-            # connections reversed: from the root back along the ways into the shelters
-            rows = np.concatenate([self.conn_to[use], np.full(src.size, n - 1)])
-            cols = np.concatenate([self.conn_from[use], src])
-            g = csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n, n))
-            self.reach = np.zeros(n, dtype=bool)
-            self.reach[breadth_first_order(g, n - 1, directed=True, return_predecessors=False)] = True
+            self._replan()
+        assert self.reach is not None
         i = self.edge_index[edge]
         return bool(self.open[i] and self.reach[i])
 
     def _closed(self, edge: str) -> None:
-        """``edge`` (a road or a shelter's entry) has closed: the way out is to be recomputed."""
+        """``edge`` (a road or a shelter's entry) has closed: the trees are to be recomputed."""
         self.open[self.edge_index[edge]] = False
         self.reach = None
 
+    def _depart(self, vehicles: list[str], now: float) -> None:
+        """Hand ``vehicles`` to SUMO, each on its route from its first road (their way out was
+        checked)."""
+        t = self.t
+        keys = np.array([self.key[v] for v in vehicles], dtype=np.int64)
+        roads = np.array([self.edge_index[self.origin[v]] for v in vehicles], dtype=np.int64)
+        for v, route in zip(vehicles, self.tree.routes(keys, roads, self.p.route_noise), strict=True):
+            t.route.add(f"r{v}", self.edge_names[route].tolist())
+            t.vehicle.add(v, f"r{v}", typeID=_VTYPE, depart=f"{max(self.depart_s[v], now):.3f}",
+                          departLane="best", departSpeed="max")
+            self.route_of[v] = route
+
     def hold_cut_off(self, now: float, closed: bool) -> None:
-        """Take vehicles due before the next step off SUMO's list when no way out is open.
+        """Hand the vehicles due before the next step to SUMO, or hold them at home when no way
+        out is open; after a closure, take those waiting to enter the network off it if theirs
+        has gone.
 
         Parameters
         ----------
@@ -550,31 +633,37 @@ class _Run:
             to enter the network.
         """
         check: list[str] = []
-        while self.di < len(self.due) and self.due[self.di][0] <= now + self.step_s:
-            check.append(self.due[self.di][1])
-            self.di += 1
         if closed:  # due, not yet on the road (the insertion queue)
             check += self.t.simulation.getPendingVehicles()
         for v in check:
             if v in self.held or self.res.status.get(v) != "travelling":
                 continue
             if not self._way_out(self.origin[v]):
-                self.held.add(v)
-                self.res.held += 1
+                self._hold(v)
                 try:
                     self.t.vehicle.remove(v)
-                except Exception:  # noqa: BLE001 - not loaded (after the window) or gone
+                except Exception:  # noqa: BLE001 - gone meanwhile
                     log.debug("vehicle %s not in the simulation", v)
+        leaving: list[str] = []
+        while self.di < len(self.due) and self.due[self.di][0] <= now + self.step_s:
+            v = self.due[self.di][1]
+            self.di += 1
+            if self.res.status.get(v) != "travelling":
+                continue
+            if self._way_out(self.origin[v]):
+                leaving.append(v)
+            else:
+                self._hold(v)
+        if leaving:
+            self._depart(leaving, now)
+
+    def _hold(self, v: str) -> None:
+        self.held.add(v)
+        self.res.held += 1
 
     def step(self, now: float) -> None:
+        """Account for the step that ended at ``now``; prepare the next one."""
         t = self.t
-        closed = False
-        while self.ci < len(self.close) and self.close[self.ci][0] <= now:
-            # SUMO closes the road itself (closures.add.xml); here the way out is updated
-            self._closed(self.close[self.ci][1])
-            self.res.closed_links += 1
-            self.ci += 1
-            closed = True
         newly: list[str] = []
         while self.bi < len(self.burn) and self.burn[self.bi][0] <= now:
             newly.append(self.burn[self.bi][1])
@@ -585,25 +674,49 @@ class _Run:
         if newly:  # a vehicle waiting for its first road is caught when that road burns
             self._catch_waiting(now)
             self._catch_held(now)
-        self.departed.update(t.simulation.getDepartedIDList())
+        for v in t.simulation.getDepartedIDList():
+            self.departed.add(v)
+            if self.res.status.get(v) == "travelling":  # not caught (and removed) in this step
+                t.vehicle.subscribe(v, [_ROAD, _SPEED])
+        closed = self._arrivals(now)
+        # roads SUMO's rerouters close in the coming step: closed here first, so that the
+        # re-planning below leads nobody over them
+        while self.ci < len(self.close) and self.close[self.ci][0] <= now + self.step_s:
+            self._closed(self.close[self.ci][1])
+            self.res.closed_links += 1
+            self.ci += 1
+            closed = True
+        if now + 1e-9 >= self.next_sample:
+            self._sample_speeds()
+            self.next_sample += self.p.speed_sample_s
+        if closed or now + 1e-9 >= self.next_replan:
+            self._replan()
+            self.next_replan = now + self.p.reroute_period_s
+        self.hold_cut_off(now, closed)
+
+    def _arrivals(self, now: float) -> bool:
+        """Vehicles at a shelter are safe; a shelter that fills up closes (returns whether one did)."""
+        t = self.t
         for v in t.simulation.getArrivedIDList():
             if self.res.status.get(v) == "travelling":  # passed its shelter's entry within one step
                 self.res.status[v] = "safe"
                 self.res.safe_s[v] = now
+        closed = False
         for sink_edge, s in self.sinks.items():
             for v in t.edge.getLastStepVehicleIDs(sink_edge):
-                if self.res.status.get(v) == "travelling":
-                    self.res.status[v] = "safe"
-                    self.res.safe_s[v] = now
-                    self.res.shelter[v] = s.id
-                    self.arrived_at[s.id] += 1
-                    if s.capacity_vehicles is not None and self.arrived_at[s.id] >= s.capacity_vehicles \
-                            and s.id not in self.res.shelter_full_s:
-                        self.res.shelter_full_s[s.id] = now
-                        self._close_lanes(sink_edge, 3)
-                        self._closed(sink_edge)
-                        closed = True
-        self.hold_cut_off(now, closed)
+                if self.res.status.get(v) != "travelling":
+                    continue
+                self.res.status[v] = "safe"
+                self.res.safe_s[v] = now
+                self.res.shelter[v] = s.id
+                self.arrived_at[s.id] += 1
+                if s.capacity_vehicles is not None and self.arrived_at[s.id] >= s.capacity_vehicles \
+                        and s.id not in self.res.shelter_full_s:
+                    self.res.shelter_full_s[s.id] = now
+                    self._close_lanes(sink_edge, self.entry_lanes[sink_edge])
+                    self._closed(sink_edge)
+                    closed = True
+        return closed
 
     def _catch(self, v: str, now: float, edge: str) -> None:
         if self.res.status.get(v) != "travelling":
@@ -611,6 +724,8 @@ class _Run:
         self.res.status[v] = "caught"
         self.res.caught[v] = (now, edge)
         try:
+            if v in self.departed:  # libsumo fails the next step on a removed, subscribed vehicle
+                self.t.vehicle.unsubscribe(v)
             self.t.vehicle.remove(v)
         except Exception:  # noqa: BLE001 - already gone
             log.debug("vehicle %s already left", v)
@@ -736,10 +851,7 @@ def simulate(net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec], 
         _write_plain(d, net, sinks)
         _netconvert(d)
         _write_closures(d, net)
-        close = {ln.id: ln.close_s for ln in net.links}
-        # vehicles leaving after the window stay "travelling" (not yet out); those whose own road
-        # closes before they leave are caught at home (the stepping loop counts them)
-        _write_demand(d, [t for t in trips if close[t.origin] > t.depart_s and t.depart_s < params.end_s], params)
+        _write_demand(d, params)
         res = _run_isolated(d, net, trips, sinks, params)
         res.road_load = _read_edgedata(d / "edgedata.xml", ids)
     res.status = {vid[k]: v for k, v in res.status.items()}
@@ -781,23 +893,17 @@ def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSp
          progress: Callable[[str], None] | None) -> SimResult:
     import libsumo as traci
 
-    cmd = ["sumo", "-n", str(d / "net.net.xml"), "-r", str(d / "trips.rou.xml"),
-           "-a", f"{d / 'taz.add.xml'},{d / 'edgedata.add.xml'},{d / 'closures.add.xml'}",
-           "--device.rerouting.probability", "1", "--device.rerouting.period", f"{p.reroute_period_s:g}",
-           "--device.rerouting.with-taz", "true", "--device.rerouting.pre-period", "0",
+    # no rerouting device: the routes come from the loop's shared trees (_Run), SUMO drives them
+    cmd = ["sumo", "-n", str(d / "net.net.xml"), "-r", str(d / "types.rou.xml"),
+           "-a", f"{d / 'edgedata.add.xml'},{d / 'closures.add.xml'}",
            "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
            "--seed", str(int(p.seed)), "--step-length", f"{p.step_s:g}", "--end", f"{p.end_s:g}",
-           "--ignore-route-errors", "true", "--collision.action", "none",
-           "--weights.random-factor", f"{max(p.route_noise, 1.0):g}",
-           # the routers' travel times: the mean speed of each road over the last 3 minutes,
-           # sampled every 10 s (SUMO's default, every road every second, took a fifth more CPU
-           # time for 1 000 vehicles on 2 500 nodes, with the same outcome)
-           "--device.rerouting.adaptation-interval", "10", "--device.rerouting.adaptation-steps", "18"]
+           "--ignore-route-errors", "true", "--collision.action", "none"]
     traci.start(cmd)
-    run = _Run(traci, net, trips, sinks, _read_connections(d / "net.net.xml"), p.step_s)
+    run = _Run(traci, net, trips, sinks, _read_connections(d / "net.net.xml"), p)
     try:
         now = traci.simulation.getTime()
-        run.hold_cut_off(now, False)
+        run.step(now)  # the first routes, the first departures
         last_report = now
         while now < p.end_s:
             traci.simulation.step()

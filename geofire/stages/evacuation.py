@@ -43,9 +43,9 @@ class TrafficConfig(Section):
 
     headway_s: Float = Field(1.6, gt=0.3, le=5, description="Desired time headway (Krauss tau), s: with 1.6 s a "
                              "lane at 100 km/h carries about 1900 veh/h (HCM base capacity)")
-    reroute_period_s: Float = Field(60.0, gt=0, description="How often each vehicle re-plans its way to the "
-                                    "nearest open shelter, s (300 halves the time of a run of thousands of "
-                                    "vehicles; drivers then spread more slowly over parallel roads)")
+    reroute_period_s: Float = Field(60.0, gt=0, description="How often the vehicles re-plan their way to the "
+                                    "nearest open shelter on the current travel times, s (and at once after a "
+                                    "road or a shelter closes)")
     horizon_h: Float = Field(6.0, gt=0, le=48, description="Simulated window after the earliest warning, hours")
     load_interval_min: Float = Field(5.0, gt=0, description="Time step of the road_load layer, minutes")
     step_s: Float = Field(0.5, gt=0, le=1, description="Simulation time step, s")
