@@ -8,8 +8,9 @@ scar, fire fronts, a smoke plume and clouds. Both pipelines read it onto the 10 
 (bilinear) and produce the stack, masks, indices, four active-fire masks + vote, smoke,
 burned area (MMU-cleaned), clusters and polygons.
 
-* geofire: :func:`geofire.sentinel2.ingest.ingest` + :func:`geofire.fire.products.compute_fire_products`
-  (1024-px blocks, COG outputs; quicklooks off in both pipelines);
+* geofire: :func:`geofire.fire.onepass.ingest_with_fire_products` (the ingest with the per-pixel
+  products computed from its strips, then the whole-scene products; 1024-px blocks, COG outputs;
+  quicklooks off in both pipelines);
 * naive: every band read whole onto the grid, the same library functions applied to the
   whole arrays, outputs written with ``geofire.grid.write_raster``.
 
@@ -23,12 +24,15 @@ with the bare GDAL decode of exactly the band files geofire reads (each read who
 native resolution with rasterio, in a fresh process); both use the same ``GDAL_NUM_THREADS``
 (``--threads``, default: the machine's cores). Its ratio is ``decode_s / geofire_s``; the
 product target is geofire within 1.5x the decode (``target_ratio`` >= 1 meets it).
+``--two-pass`` also runs, in the same run, the ingest followed by
+:func:`geofire.fire.products.compute_fire_products` on the written stack (``two_pass_*``) and
+says whether both wrote the same raster bytes (``same_rasters``).
 
 ``--scaling`` runs the folder case at 512, 1024, 2048 and 4096 px sides (``--sizes`` overrides),
 fits the exponent of seconds against pixels (log-log least squares) for geofire and the naive
 pipeline (where it fits in memory) and draws ``docs/img/benchmarks/satellite.png``.
 
-    python benchmarks/bench_satellite.py [--quick] [--size N] [--case folder|safe|all] [--scaling]
+    python benchmarks/bench_satellite.py [--quick] [--size N] [--case folder|safe|all] [--two-pass] [--scaling]
 """
 
 from __future__ import annotations

@@ -5,6 +5,10 @@ tests, smoke, the burned-area index) are computed per block and written straight
 their rasters; the few steps that need the whole scene work on compact uint8/bool masks:
 minimum-mapping-unit cleaning of the burned area, fire-source clustering, polygons and the
 smoke plume. Peak memory is therefore a few bytes per pixel plus one block of bands.
+
+The same per-pixel steps also run on the strips of an ingest, without the stack being read
+back (:mod:`geofire.fire.onepass`): :func:`block_products` is one block's share, and
+:func:`finish_products` the whole-scene part both paths end with.
 """
 
 from __future__ import annotations

@@ -11,6 +11,10 @@ read back block by block: no overviews). Peak memory is about
 ``(n_bands + 1) x block x width x 4`` bytes plus two block rows per band file and GDAL's cache,
 independent of the grid's height (a full 10980 x 10980 tile at 10 m with 12 bands: ~1 GB with
 the default block of 1024).
+
+A :class:`StripConsumer` (e.g. the per-pixel fire products, :mod:`geofire.fire.onepass`) gets
+every strip with a halo of rows above and below, in a worker thread while the next strip is
+read; the ingest then holds two strip buffers (of 512 rows on an aligned grid).
 """
 
 from __future__ import annotations
