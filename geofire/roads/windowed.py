@@ -215,16 +215,33 @@ def _strips(height: int, rows: int) -> list[tuple[int, int]]:
     return [(r, min(r + step, height)) for r in range(0, height, step)] or [(0, 0)]
 
 
-def _skeleton_window(read: Reader, height: int, r0: int, r1: int, halo: int, min_blob_px: int
-                     ) -> tuple[np.ndarray, int]:
-    """Skeleton of rows ``r0 - halo .. r1 + halo`` (clipped to the image) and its first row."""
+def _depth(clean: np.ndarray) -> int:
+    """Deepest road pixel: chessboard distance to the nearest background pixel."""
+    from scipy import ndimage
+
+    if not clean.any():
+        return 0
+    if clean.all():
+        return max(clean.shape)
+    return int(ndimage.distance_transform_cdt(clean, metric="chessboard").max())
+
+
+def _skeleton_window(read: Reader, height: int, r0: int, r1: int, halo: int, min_blob_px: int,
+                     max_halo: int) -> tuple[np.ndarray, int, int]:
+    """Skeleton of rows ``r0 - halo .. r1 + halo`` (clipped to the image), its first row and
+    the halo used: at least twice the depth of the deepest road pixel in the window plus 8 rows
+    (up to ``max_halo``), as far as thinning runs in from a cut edge."""
     from skimage.morphology import skeletonize
 
-    sa, sb = max(0, r0 - halo), min(height, r1 + halo)
     margin = 2 * max(min_blob_px, 0)
-    ra, rb = max(0, sa - margin), min(height, sb + margin)
-    clean = clean_mask(read(ra, rb), min_blob_px)[sa - ra:sb - ra]
-    return skeletonize(clean), sa
+    while True:
+        sa, sb = max(0, r0 - halo), min(height, r1 + halo)
+        ra, rb = max(0, sa - margin), min(height, sb + margin)
+        clean = clean_mask(read(ra, rb), min_blob_px)[sa - ra:sb - ra]
+        need = 2 * _depth(clean) + 8
+        if need <= halo or halo >= max_halo or (sa == 0 and sb == height):
+            return skeletonize(clean), sa, halo
+        halo = min(max_halo, max(need, 2 * halo))
 
 
 def skeleton_to_file(read: Reader, shape: tuple[int, int], min_blob_px: int,
@@ -253,33 +270,33 @@ def skeleton_to_file(read: Reader, shape: tuple[int, int], min_blob_px: int,
     strips = _strips(H, prm.rows(W))
     out = _BitRows(H, W)
     b = prm.check_rows
-    prev: tuple[int, np.ndarray, int, int] | None = None  # (halo, skeleton window, its first row, strip index)
-    widened = failed = 0
+    prev: tuple[int, np.ndarray, int] | None = None  # the strip above: (halo, skeleton window, its first row)
+    widened = failed = widest = 0
     for i, (r0, r1) in enumerate(strips):
-        halo = prm.halo
-        while True:
-            sk, sa = _skeleton_window(read, H, r0, r1, halo, min_blob_px)
-            if prev is None:
-                break
-            ph, psk, psa, _ = prev
-            # the rows r0-b..r0+b thinned by both strips beside the seam at r0
+        sk, sa, halo = _skeleton_window(read, H, r0, r1, prm.halo, min_blob_px, prm.max_halo)
+        while prev is not None:
+            ph, psk, psa = prev
+            # the rows r0-b..r0+b, thinned by both strips beside the seam at r0
             a0, a1 = max(r0 - b, psa, sa), min(r0 + b, psa + len(psk), sa + len(sk))
             if np.array_equal(psk[a0 - psa:a1 - psa], sk[a0 - sa:a1 - sa]):
                 break
-            if halo >= prm.max_halo:
+            if max(halo, ph) >= prm.max_halo:
                 failed += 1
-                log.warning("skeleton strips disagree at row %d even with a %d-row halo", r0, halo)
+                log.warning("skeleton strips disagree at row %d even with a %d-row halo", r0, max(halo, ph))
                 break
-            halo *= 2
+            halo = 2 * max(halo, ph)
             widened += 1
             p0, p1 = strips[i - 1]
-            psk, psa = _skeleton_window(read, H, p0, p1, halo, min_blob_px)
+            psk, psa, ph = _skeleton_window(read, H, p0, p1, halo, min_blob_px, prm.max_halo)
             out.write(p0, psk[p0 - psa:p1 - psa])
-            prev = (halo, psk, psa, i - 1)
+            prev = (ph, psk, psa)
+            sk, sa, halo = _skeleton_window(read, H, r0, r1, halo, min_blob_px, prm.max_halo)
         out.write(r0, sk[r0 - sa:r1 - sa])
-        prev = (halo, sk, sa, i)
-    if widened:
-        log.info("skeleton: %d seam(s) thinned again with a wider halo (%d still disagree)", widened, failed)
+        prev = (halo, sk, sa)
+        widest = max(widest, halo)
+    if widest > prm.halo:
+        log.info("skeleton: a wider halo where roads or blobs are wide (up to %d rows; %d seam(s) thinned again, "
+                 "%d still disagree)", widest, widened, failed)
     return out, strips
 
 
