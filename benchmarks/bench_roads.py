@@ -16,9 +16,12 @@ Cases (``--quick``: smaller images):
   cores, a square 20000^2 ortho would take a quarter of an hour), each in a fresh process:
   peak RSS in MB, the same at both heights when memory does not grow with the ortho's
   height;
-* ``road_graph_rss``: the road-graph step's mask -> graph (:func:`mask_on_metric_grid` +
-  :func:`mask_to_graph`) on a road-grid mask GeoTIFF (8000^2 quick, 20000^2 full), in a fresh
-  process: peak RSS in MB;
+* ``road_graph_rss``: the road-graph step's mask -> graph (:func:`mask_file_to_graph`: the
+  mask read, skeletonised and traced in strips of rows) on a road-grid mask GeoTIFF, 2000 x 8000
+  and 8000^2 (and 20000^2 full), each in a fresh process: peak RSS in MB (``VmHWM``) and time;
+  at 8000^2 against the whole-image way it replaced (the mask read whole, skeletonised and
+  traced at once) on the same file, and whether both built the same graph (``same_graph``).
+  ``--graph-memory`` runs only these;
 * ``mask_to_graph``: a road-grid mask (8192^2 px full, 2048^2 quick) -> cleaned graph, vs
   scikit-image ``skeletonize`` alone (a lower bound: thinning is the first step).
 
@@ -35,6 +38,7 @@ import subprocess
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from _timing import best_of
@@ -157,13 +161,14 @@ def _child(kind: str, path: str) -> None:
     """Run one memory case in this (fresh) process and print its peak RSS as JSON."""
     import time
 
-    import torch
-
-    torch.set_num_threads(2)
     t = time.perf_counter()
     if kind == "infer":
+        import torch
+
         from geofire.roads.checkpoints import load_predictor
         from geofire.roads.infer import predict_raster
+
+        torch.set_num_threads(2)
 
         pred = load_predictor("bundled", device="cpu")
         base = _hwm_mb()
@@ -171,16 +176,46 @@ def _child(kind: str, path: str) -> None:
         out = Path(path).with_name("prob.tif")
         predict_raster(path, pred, out, mask_path=out.with_name("mask.tif"))
     else:
-        from geofire.roads.pipeline import mask_on_metric_grid
-        from geofire.roads.skeleton import mask_to_graph
-
         base = _hwm_mb()
         t = time.perf_counter()
-        m, grid = mask_on_metric_grid(path, "EPSG:32631")
-        G = mask_to_graph(m, grid)
-        base = {"base": base, "nodes": G.number_of_nodes()}
+        G = _graph_child(kind, path)
+        base = {"base": base, "nodes": G.number_of_nodes(), "edges": G.number_of_edges(), "sig": _graph_sig(G)}
     peak = _hwm_mb()
     print(json.dumps({"peak_mb": peak, "base": base, "s": time.perf_counter() - t}))
+
+
+def _graph_child(kind: str, path: str) -> Any:
+    """The road-graph step's mask -> graph: strip by strip (``graph``, what the step runs) or the
+    whole-image way it replaced (``graph_whole``: the mask read whole, skeletonised and traced at
+    once)."""
+    from geofire.roads.pipeline import mask_on_metric_grid
+    from geofire.roads.skeleton import (
+        GraphParams,
+        _graph_of_trace,
+        mask_file_to_graph,
+        skeletonize_mask,
+        trace_skeleton,
+    )
+
+    if kind == "graph":
+        return mask_file_to_graph(path, "EPSG:32631")[0]
+    m, grid = mask_on_metric_grid(path, "EPSG:32631")
+    road = (m > 0) & (m != 255)
+    del m
+    return _graph_of_trace(*trace_skeleton(skeletonize_mask(road)), grid, GraphParams())
+
+
+def _graph_sig(G: Any) -> str:
+    """Digest of a graph's nodes, edges and geometry (equal graphs, equal digests)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for n, d in G.nodes(data=True):
+        h.update(f"{n} {d['x']!r} {d['y']!r}".encode())
+    for u, v, k, d in G.edges(keys=True, data=True):
+        h.update(f"{u} {v} {k} {d['length']!r}".encode())
+        h.update(d["geometry"].wkb)
+    return h.hexdigest()
 
 
 def _in_child(kind: str, path: Path) -> dict:
@@ -190,9 +225,6 @@ def _in_child(kind: str, path: Path) -> dict:
 
 
 def _memory_cases(quick: bool) -> list[dict]:
-    import rasterio
-    from rasterio.transform import from_origin
-
     side = 8000 if quick else 20000
     rows = []
     with tempfile.TemporaryDirectory() as td:
@@ -210,17 +242,46 @@ def _memory_cases(quick: bool) -> list[dict]:
                      "peak_rss_short_mb": round(small["peak_mb"]), "rss_after_model_load_mb": round(big["base"]),
                      "mp_per_s": hb * side / 1e6 / big["s"], "threads": 2})
 
+    return rows
+
+
+def _write_mask(path: Path, height: int, width: int) -> None:
+    import rasterio
+    from rasterio.transform import from_origin
+
+    prof = {"driver": "GTiff", "width": width, "height": height, "count": 1, "dtype": "uint8", "nodata": 255,
+            "crs": "EPSG:32631", "transform": from_origin(500000, 5000000, 0.5, 0.5), "tiled": True,
+            "compress": "deflate", "BIGTIFF": "IF_SAFER"}
+    with rasterio.open(path, "w", **prof) as ds:
+        ds.write(road_grid_mask(max(height, width))[:height, :width], 1)
+
+
+def _graph_memory_cases(quick: bool) -> list[dict]:
+    """Peak RSS and time of the road-graph step's mask -> graph, each run in a fresh process."""
+    rows = []
+    with tempfile.TemporaryDirectory() as td:
         p = Path(td) / "mask.tif"
-        prof = {"driver": "GTiff", "width": side, "height": side, "count": 1, "dtype": "uint8", "nodata": 255,
-                "crs": "EPSG:32631", "transform": from_origin(500000, 5000000, 0.5, 0.5), "tiled": True,
-                "compress": "deflate"}
-        with rasterio.open(p, "w", **prof) as ds:
-            ds.write(road_grid_mask(side), 1)
-        r = _in_child("graph", p)
-        rows.append({"name": "road_graph_rss", "size": f"{side}x{side}", "geofire_s": r["s"],
-                     "baseline": "mask bytes (uint8, whole)", "baseline_s": None, "ratio": None,
-                     "peak_rss_mb": round(r["peak_mb"]), "mask_mb": round(side * side / 2**20),
-                     "rss_after_imports_mb": round(r["base"]["base"]), "nodes": r["base"]["nodes"]})
+        _write_mask(p, 300, 300)  # numba compiles (and caches) both tracers before anything is timed
+        for kind in ("graph", "graph_whole"):
+            _in_child(kind, p)
+        runs = {}
+        for h, w in [(2000, 8000), (8000, 8000)] + ([] if quick else [(20000, 20000)]):
+            _write_mask(p, h, w)
+            runs[h, w] = _in_child("graph", p)
+            if (h, w) == (8000, 8000):  # the whole-image way, on the same file
+                runs["whole"] = _in_child("graph_whole", p)
+            p.unlink()
+        old = runs.pop("whole")
+        for (h, w), r in runs.items():
+            row = {"name": "road_graph_rss", "size": f"{h}x{w}", "geofire_s": r["s"],
+                   "baseline": None, "baseline_s": None, "ratio": None, "peak_rss_mb": round(r["peak_mb"]),
+                   "mask_mb": round(h * w / 2**20), "rss_after_imports_mb": round(r["base"]["base"]),
+                   "nodes": r["base"]["nodes"], "edges": r["base"]["edges"]}
+            if (h, w) == (8000, 8000):
+                row.update(baseline="whole-image mask -> graph", baseline_s=old["s"], ratio=old["s"] / r["s"],
+                           baseline_peak_rss_mb=round(old["peak_mb"]),
+                           same_graph=old["base"]["sig"] == r["base"]["sig"])
+            rows.append(row)
     return rows
 
 
@@ -332,12 +393,14 @@ def scaling(sides: list[int], figure: Path, sweeps: int = 2) -> list[dict]:
 
 
 def cases(quick: bool) -> list[dict]:
-    return _torch_limit_cases(quick) + _memory_cases(quick) + _infer_cases(quick) + _graph_cases(quick)
+    return (_torch_limit_cases(quick) + _memory_cases(quick) + _graph_memory_cases(quick) + _infer_cases(quick)
+            + _graph_cases(quick))
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--graph-memory", action="store_true", help="only the road-graph memory cases")
     ap.add_argument("--child", nargs=2, metavar=("KIND", "PATH"), help=argparse.SUPPRESS)
     ap.add_argument("--scaling", action="store_true",
                     help="inference seconds vs image size, geofire vs plain torch; writes the figure and stops")
@@ -352,7 +415,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.scaling:
         scaling(args.sizes or [512, 1024, 2048, 4096], args.figure, args.sweeps)
         return 0
-    for row in cases(args.quick):
+    for row in (_graph_memory_cases(args.quick) if args.graph_memory else cases(args.quick)):
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()), flush=True)
     return 0
 
