@@ -6,6 +6,7 @@ tests/test_export_qgis.py and tests/test_export_sld.py run the real one."""
 from __future__ import annotations
 
 import json
+import sys
 import threading
 from pathlib import Path
 
@@ -99,13 +100,17 @@ def test_a_failing_child_fails_the_export(fixture_run, monkeypatch):
                    options=ExportOptions(**OPTS))
 
 
-def test_without_qgis_both_reports_say_why(fixture_run, monkeypatch):
-    monkeypatch.setattr(qgis_render, "qgis_python", lambda: (None, "no PyQGIS here"))
+@pytest.mark.parametrize("python", ["missing", "no-qgis"])
+def test_without_qgis_both_reports_say_why(fixture_run, tmp_path, monkeypatch, python):
+    # a Python that is not there, and one without PyQGIS (this one): the child finds out itself
+    py = str(tmp_path / "missing") if python == "missing" else sys.executable
+    monkeypatch.setenv("GEOFIRE_QGIS_PYTHON", py)
     fx = fixture_run
     out = export_run(fx.run_dir, "fixture", reference_time=REFERENCE_TIME, synthetic=True, inputs=fx.inputs,
                      options=ExportOptions(**OPTS))
     report = json.loads((fx.run_dir / "validation.json").read_text())
-    assert report["sld"]["reason"] == report["map_sheet"]["reason"] == "no PyQGIS here"
+    why = f"{py} not found" if python == "missing" else qgis_render.no_pyqgis(py)
+    assert report["sld"]["reason"] == report["map_sheet"]["reason"] == why
     assert not [k for k in out if k.startswith(("sld_", "map_"))] and not (fx.run_dir / "map.pdf").exists()
 
 

@@ -217,7 +217,8 @@ def _assert_no_sld(fx, out):
 ])
 def test_without_qgis_nothing_is_written_and_validation_says_why(fixture_run, monkeypatch, python, reason):
     # the export's child (qgis_child) looks QGIS up in qgis_render, export_sld alone in qgis_sld
-    monkeypatch.setattr(qgis_render, "qgis_python", lambda: (python, "no PyQGIS here" if python is None else ""))
+    monkeypatch.setattr(qgis_render, "qgis_python_unchecked",
+                        lambda: (python, "no PyQGIS here" if python is None else ""))
     fx = fixture_run
     out = export_run(fx.run_dir, "fixture", reference_time=REFERENCE_TIME, synthetic=True, inputs=fx.inputs,
                      options=ExportOptions(**_LEAN))

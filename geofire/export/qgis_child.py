@@ -71,15 +71,10 @@ def styles_and_map(*, gpkg: str | os.PathLike[str] | None = None, layers: Sequen
     do_sld = sld and "sld" not in out
     if not do_sld and project is None:
         return out
-    py, why = qgis_render.qgis_python()
+    # no probe of the Python first (a start of its own): the child says when it has no PyQGIS
+    py, why = qgis_render.qgis_python_unchecked()
     if py is None:
-        if do_sld:
-            log.info("SLD styles not written: %s", why)
-            out["sld"] = {"written": False, "reason": why, "vectors": {}, "rasters": {}, "failed": {}}
-        if project is not None:
-            log.info("map sheet not printed: %s", why)
-            out["map_sheet"] = {"written": False, "reason": why}
-        return out
+        return {**out, **_without_qgis(why, do_sld, project is not None)}
     with tempfile.TemporaryDirectory(prefix="geofire-qgis-") as rt:
         parts: list[str] = []
         spec: dict[str, Any] = {}
@@ -93,9 +88,23 @@ def styles_and_map(*, gpkg: str | os.PathLike[str] | None = None, layers: Sequen
             spec["map"] = qgis_render.print_spec(project, pdf, png)
             parts.append(qgis_render.PRINT_PART)
         run = qgis_render.run_child(py, parts, spec, Path(rt), timeout_s=timeout_s, env=env)
+        if run.no_pyqgis():
+            return {**out, **_without_qgis(run.no_pyqgis(), do_sld, project is not None)}
         if do_sld:
             assert styles_dir is not None  # checked above
             out["sld"] = qgis_sld.sld_report(run, layers, styles_dir, todo)
         if project is not None:
             out["map_sheet"] = qgis_render.print_report(run, spec["map"])
+    return out
+
+
+def _without_qgis(why: str, sld: bool, print_map: bool) -> dict[str, dict[str, Any]]:
+    """The reports when no Python with PyQGIS can run the child (as the functions alone give)."""
+    out: dict[str, dict[str, Any]] = {}
+    if sld:
+        log.info("SLD styles not written: %s", why)
+        out["sld"] = {"written": False, "reason": why, "vectors": {}, "rasters": {}, "failed": {}}
+    if print_map:
+        log.info("map sheet not printed: %s", why)
+        out["map_sheet"] = {"written": False, "reason": why}
     return out

@@ -26,8 +26,8 @@ from typing import Any
 
 from geofire.export.qgis_layout import LAYOUT_NAME
 
-__all__ = ["CHILD_HEAD", "PRINT_PART", "ChildRun", "export_layout", "print_report", "print_spec", "qgis_python",
-           "run_child"]
+__all__ = ["CHILD_HEAD", "PRINT_PART", "ChildRun", "export_layout", "no_pyqgis", "print_report", "print_spec",
+           "qgis_python", "qgis_python_unchecked", "run_child"]
 
 log = logging.getLogger(__name__)
 
@@ -85,14 +85,28 @@ class ChildRun:
     stderr: str
     seconds: float
     timeout_s: float
+    python: str = ""
+    error: str = ""  # the child could not be started: why
 
     def result(self, marker: str) -> dict[str, Any] | None:
         """The JSON report a part printed after ``marker`` (``GEOFIRE_MAP``, ...), or None."""
         line = next((ln for ln in self.stdout.splitlines() if ln.startswith(marker + " ")), None)
         return None if line is None else dict(json.loads(line.removeprefix(marker + " ")))
 
+    def no_pyqgis(self) -> str:
+        """Why nothing ran when the child's Python could not run it (it cannot be started or
+        has no PyQGIS, as :func:`qgis_python` words it), else an empty string."""
+        if self.error:
+            return f"cannot run {self.python}: {self.error}"
+        if self.returncode not in (0, None) and "No module named 'qgis" in self.stderr:
+            return no_pyqgis(self.python)
+        return ""
+
     def why_not(self) -> str:
-        """Why a part reported nothing: the timeout, or the exit status and the end of stderr."""
+        """Why a part reported nothing: no PyQGIS, the timeout, or the exit status and the end
+        of stderr."""
+        if self.no_pyqgis():
+            return self.no_pyqgis()
         if self.returncode is None:
             return f"QGIS did not finish within {self.timeout_s:g} s"
         return f"QGIS exited with {self.returncode}: {self.stderr.strip()[-500:]}"
@@ -130,14 +144,37 @@ def run_child(py: str, parts: Sequence[str], spec: dict[str, Any], workdir: Path
         r = subprocess.run([py, "-c", script, os.fspath(spec_path)], capture_output=True, text=True,
                            timeout=timeout_s, env={**_clean_env(os.fspath(workdir)), **(env or {})})
     except subprocess.TimeoutExpired:
-        return ChildRun(None, "", "", round(time.perf_counter() - t0, 2), timeout_s)
-    return ChildRun(r.returncode, r.stdout, r.stderr, round(time.perf_counter() - t0, 2), timeout_s)
+        return ChildRun(None, "", "", round(time.perf_counter() - t0, 2), timeout_s, py)
+    except OSError as exc:
+        return ChildRun(None, "", "", round(time.perf_counter() - t0, 2), timeout_s, py, str(exc))
+    return ChildRun(r.returncode, r.stdout, r.stderr, round(time.perf_counter() - t0, 2), timeout_s, py)
 
 
 def _clean_env(runtime: str) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "VIRTUAL_ENV", "QT_"))}
     env.update(QT_QPA_PLATFORM="offscreen", XDG_RUNTIME_DIR=runtime, PATH="/usr/bin:/bin")
     return env
+
+
+def no_pyqgis(py: str) -> str:
+    """The reason given when ``py`` has no PyQGIS."""
+    return f"{py} has no PyQGIS (Debian/Ubuntu: apt-get install python3-qgis qgis-providers)"
+
+
+def qgis_python_unchecked() -> tuple[str | None, str]:
+    """The Python meant to have PyQGIS, checked only to exist (no child process): for a child
+    that reports itself when it has no PyQGIS (:meth:`ChildRun.no_pyqgis`), which saves
+    :func:`qgis_python`'s start of a Python importing QGIS (a second or more).
+
+    Returns
+    -------
+    tuple of (str or None, str)
+        As :func:`qgis_python`.
+    """
+    py = os.environ.get("GEOFIRE_QGIS_PYTHON", "/usr/bin/python3")
+    if not Path(py).exists():
+        return None, f"{py} not found"
+    return py, ""
 
 
 @functools.cache
@@ -150,16 +187,16 @@ def qgis_python() -> tuple[str | None, str]:
         The interpreter (``$GEOFIRE_QGIS_PYTHON`` or ``/usr/bin/python3``) or None, and the
         reason when None (empty otherwise).
     """
-    py = os.environ.get("GEOFIRE_QGIS_PYTHON", "/usr/bin/python3")
-    if not Path(py).exists():
-        return None, f"{py} not found"
+    py, why = qgis_python_unchecked()
+    if py is None:
+        return None, why
     with tempfile.TemporaryDirectory(prefix="geofire-qgis-") as rt:
         try:
             r = subprocess.run([py, "-c", "import qgis.core"], capture_output=True, timeout=120, env=_clean_env(rt))
         except (OSError, subprocess.TimeoutExpired) as exc:
             return None, f"cannot run {py}: {exc}"
     if r.returncode != 0:
-        return None, f"{py} has no PyQGIS (Debian/Ubuntu: apt-get install python3-qgis qgis-providers)"
+        return None, no_pyqgis(py)
     return py, ""
 
 
