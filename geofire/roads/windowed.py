@@ -360,15 +360,16 @@ def _trace_strip(sk: np.ndarray, r0: int, width: int, acc: _Pieces, above: np.nd
         first[u] = grow[idx] * width + gcol[idx]  # nonzero scans in raster order
         stats[:, 3] = first
     acc.lab_count.append(stats)
-    glab = np.where(lab > 0, lab.astype(np.int64) - 1 + base, -1)
+    def glob(la: np.ndarray) -> np.ndarray:  # strip labels -> global labels, -1: not a node pixel
+        return np.where(la > 0, la.astype(np.int64) - 1 + base, -1)
+
     if above is not None:  # rows r0-1 and r0: this strip's top halo / first core row
-        mine = glab[lo - 1:lo + 1, 1:-1]
+        mine = glob(lab[lo - 1:lo + 1, 1:-1])
         both = (mine >= 0) & (above >= 0)
         acc.joins.append(np.stack([mine[both], above[both]], axis=1))
-    # pieces
-    pix, rec = _kernels().pieces(pad.ravel(), lab.ravel().astype(np.int64), np.int64(W2), np.int64(lo),
-                                np.int64(hi))
-    del lab
+    below = glob(lab[hi - 1:hi + 1, 1:-1])
+    flat_lab = lab.ravel()
+    pix, rec = _kernels().pieces(pad.ravel(), flat_lab, np.int64(W2), np.int64(lo), np.int64(hi))
 
     def to_global(x: np.ndarray) -> np.ndarray:
         r, c = np.divmod(x, W2)
@@ -379,12 +380,12 @@ def _trace_strip(sk: np.ndarray, r0: int, width: int, acc: _Pieces, above: np.nd
     acc.stop.append(rec[:, 1] + acc.n_pix)
     bey = rec[:, 2:4]
     ok = bey >= 0
-    gl = glab.ravel()
-    acc.beyond.append(np.where(ok, to_global(np.where(ok, bey, 0)), -1))
-    acc.beyond_lab.append(np.where(ok, gl[np.where(ok, bey, 0)], -1))
+    at = np.where(ok, bey, 0)
+    acc.beyond.append(np.where(ok, to_global(at), -1))
+    acc.beyond_lab.append(np.where(ok, glob(flat_lab[at]), -1))
     acc.n_pix += len(pix)
     acc.n_lab += n
-    return glab[hi - 1:hi + 1, 1:-1].copy()
+    return below
 
 
 def _oi(frm: int, to: int, width: int) -> int:
