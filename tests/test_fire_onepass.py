@@ -73,17 +73,21 @@ def test_one_pass_writes_what_ingest_then_products_write(safe: Path, tmp_path: P
     assert set(ra.rasters) >= {"nbr2", "smoke", "active_fire", "active_fire_agreement", "burned_area"}
 
 
-def test_one_pass_with_a_fixed_threshold_and_without_smoke(safe: Path, tmp_path: Path) -> None:
+def test_one_pass_with_a_fixed_threshold_without_smoke_with_quicklooks(safe: Path, tmp_path: Path) -> None:
     src = open_source(safe)
     grid = grid_for_source(src, 10.0)
-    params = FireParams(block=BLOCK, quicklooks=False, burned_method="nbr", smoke_enabled=False,
+    params = FireParams(block=BLOCK, quicklooks=True, burned_method="nbr", smoke_enabled=False,
                         algorithms=["liu2021", "murphy2016"], min_votes=1)
     a, b = tmp_path / "a", tmp_path / "b"
     ingest(src, grid, a / "stack.tif", a / "masks.tif", block=BLOCK)
-    ra = compute_fire_products(a / "stack.tif", a / "masks.tif", a / "rasters", params)
-    _, rb = ingest_with_fire_products(src, grid, b / "stack.tif", b / "masks.tif", b / "rasters", params)
+    ra = compute_fire_products(a / "stack.tif", a / "masks.tif", a / "rasters", params, quicklook_dir=a / "ql")
+    _, rb = ingest_with_fire_products(src, grid, b / "stack.tif", b / "masks.tif", b / "rasters", params,
+                                      quicklook_dir=b / "ql")
     _same_outputs(a, b, ra, rb)
     assert "smoke" not in rb.rasters
+    assert list(rb.quicklooks) == list(ra.quicklooks) and "active_fire" in rb.quicklooks
+    for k, path in ra.quicklooks.items():
+        assert path.read_bytes() == rb.quicklooks[k].read_bytes(), k
 
 
 class _Recorder:

@@ -36,6 +36,7 @@ from geofire.fire.products import (
     finish_products,
     fit_decimated,
     fit_step,
+    quicklooks_of,
 )
 from geofire.grid import GeoGrid, open_raster
 from geofire.sentinel2.bands import BAND_NAMES, canonical_band
@@ -154,14 +155,15 @@ def _finish(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[s
             quicklook_dir: Path | None) -> FireOutputs:
     """The burned-area rule on its index raster, then the whole-scene products while the
     per-pixel rasters become COGs in ``pool`` (the index raster once the rule has read it)."""
-    index = plan.burn_fit.index or plan.method if plan.burn_fit is not None else None
+    index = (plan.burn_fit.index or plan.method) if plan.burn_fit is not None else None
     futures: list[Future[Path]] = [pool.submit(w.close) for k, w in writers.items() if k != index]
     if index is not None:
         _classify_deferred(plan, params, acc, writers[index].staging)
         futures.append(pool.submit(writers[index].close))
-    out = finish_products(out_dir, plan, params, acc, rasters, stack_path, quicklook_dir)
+    out = finish_products(out_dir, plan, params, acc, rasters, stack_path, None)
     for f in futures:
         f.result()
+    out.quicklooks = quicklooks_of(plan, params, rasters, stack_path, quicklook_dir)  # they read active_fire.tif
     return out
 
 

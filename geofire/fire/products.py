@@ -830,11 +830,18 @@ def finish_products(out_dir: Path, plan: _Plan, params: FireParams, acc: _Accumu
         summary["burn_severity_ha"] = severity
     summary["pre_fire"] = _pre_fire_summary(plan)
 
-    qls: dict[str, Path] = {}
-    if params.quicklooks and quicklook_dir is not None:
-        qls = _quicklooks(stack_path, Path(quicklook_dir), plan.grid, rasters.get("active_fire"), plan.present,
-                          params.synthetic, iso_utc(plan.t_obs))
+    qls = quicklooks_of(plan, params, rasters, stack_path, quicklook_dir)
     return FireOutputs(rasters, vecs, summary, qls, clusters, dict(plan.skipped_products))
+
+
+def quicklooks_of(plan: _Plan, params: FireParams, rasters: dict[str, Path], stack_path: Path,
+                  quicklook_dir: Path | None) -> dict[str, Path]:
+    """The quicklook PNGs (when ``params.quicklooks`` is set and there is a folder for them),
+    from the stack and the written ``active_fire`` raster."""
+    if not params.quicklooks or quicklook_dir is None:
+        return {}
+    return _quicklooks(stack_path, Path(quicklook_dir), plan.grid, rasters.get("active_fire"), plan.present,
+                       params.synthetic, iso_utc(plan.t_obs))
 
 
 class _Agreement:
