@@ -12,11 +12,16 @@ mask's height:
    exact on the thinning window: a hole or speck under ``min_blob_px`` pixels spans fewer rows
    than that, so whether a component that reaches a core pixel is small is decided inside the
    window (twice the margin because specks are removed after holes are filled). Thinning is a
-   cellular automaton over 3x3 neighbourhoods: a cut edge changes the result only as far as the
-   thinning runs from it, about the width of the widest road or blob crossing it. Every seam is
-   checked: the ``check_rows`` rows on both sides of it, thinned by both strips beside it, must
-   agree; where they do not, both strips are thinned again with the halo doubled (up to
-   ``max_halo``), so a wide blob across a seam costs a wider window there and nothing elsewhere.
+   cellular automaton over 3x3 neighbourhoods that peels one layer per sub-iteration, two per
+   iteration: a cut edge changes the result only as far as the thinning runs from it, and it
+   runs about twice the depth of the deepest road pixel (chessboard distance to the background)
+   of the structures crossing it. So the halo is at least ``2 * depth + 8`` rows, the depth
+   measured on the strip's window (widened until it holds, up to ``max_halo``): a wide blob
+   costs a wider window where it is and nothing elsewhere. Every seam is then checked: the
+   ``check_rows`` rows on both sides of it, thinned by both strips beside it, must agree; where
+   they do not, both strips are thinned again with the halo doubled. This is a rule measured,
+   not proven, for scikit-image's thinning: the tests and the benchmark compare the strips'
+   graph with the whole image's on real and synthetic masks (identical on all of them).
    The core rows go to a temporary file at 1 bit a pixel.
 2. **Trace, strip by strip.** Each strip of the skeleton is read with two rows above and below,
    enough to class every pixel of the core and of the rows beside it as a node pixel (1 or 3+
@@ -66,7 +71,8 @@ class StripParams:
     min_rows : int
         Fewest core rows a strip has.
     halo : int
-        Rows thinned above and below a strip's core (doubled at a seam whose strips disagree).
+        Fewest rows thinned above and below a strip's core (widened to twice the depth of the
+        deepest road pixel plus 8, and doubled at a seam whose strips disagree).
     max_halo : int
         Widest halo tried at a seam before its disagreement is only reported.
     check_rows : int
