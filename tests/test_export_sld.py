@@ -246,7 +246,7 @@ def test_sld_off_starts_no_qgis(fixture_run, monkeypatch):
         raise AssertionError("QGIS started with sld off")
 
     monkeypatch.setattr(qgis_sld, "export_sld", boom)
-    monkeypatch.setattr(qgis_render, "run_child", boom)
+    monkeypatch.setattr(qgis_render, "QgisChild", boom)
     fx = fixture_run
     out = export_run(fx.run_dir, "fixture", reference_time=REFERENCE_TIME, synthetic=True, inputs=fx.inputs,
                      options=ExportOptions(**_LEAN, sld=False))

@@ -3,9 +3,10 @@
 PyQGIS lives in the system Python (Debian/Ubuntu ``python3-qgis``), not in geofire's
 environment, so the printing runs in a subprocess: that Python, ``QT_QPA_PLATFORM=offscreen``,
 a private runtime folder, and a short PyQGIS part (:data:`PRINT_PART`) that reads the project,
-finds the layout and exports it with ``QgsLayoutExporter``. :func:`run_child` runs such parts,
-several in one child when they can share one QGIS start (the export runs the SLD export and the
-print in one, :mod:`geofire.export.qgis_child`). The Python is
+finds the layout and exports it with ``QgsLayoutExporter``. :class:`QgisChild` runs such parts,
+several in one child when they can share one QGIS start, which it makes before the parts are
+known (the export starts it first and gives it the SLD export and the print once the files are
+written, :mod:`geofire.export.qgis_child`). The Python is
 ``$GEOFIRE_QGIS_PYTHON`` or ``/usr/bin/python3``; where it has no PyQGIS nothing is printed
 and the report says why (the layout is in the project all the same: Project > Layouts).
 """
@@ -26,30 +27,29 @@ from typing import Any
 
 from geofire.export.qgis_layout import LAYOUT_NAME
 
-__all__ = ["CHILD_HEAD", "PRINT_PART", "ChildRun", "export_layout", "no_pyqgis", "print_report", "print_spec",
-           "qgis_python", "qgis_python_unchecked", "run_child"]
+__all__ = ["CHILD_SCRIPT", "PRINT_PART", "ChildRun", "QgisChild", "export_layout", "no_pyqgis", "print_report",
+           "print_spec", "qgis_python", "qgis_python_unchecked"]
 
 log = logging.getLogger(__name__)
 
-#: Start of every PyQGIS child script: the job's spec (a JSON file, ``argv[1]``), QGIS started
-#: once, and ``run_part``, which runs one part (the print, the SLD export, ...) in its own
-#: namespace, so that a part that fails leaves its traceback on stderr and the next part runs.
-CHILD_HEAD = r"""
+#: Every PyQGIS child: QGIS started first, then one job read from stdin (a JSON line: ``parts``,
+#: Python code run one after the other, and the ``spec`` they read), so that QGIS starts while
+#: the parent still writes what the job reads. Each part runs in its own namespace: one that
+#: fails leaves its traceback on stderr and the next one runs. No job (stdin closed): it quits.
+CHILD_SCRIPT = r"""
 import json, os, sys, traceback
 from qgis.core import Qgis, QgsApplication
-spec = json.load(open(sys.argv[1], encoding="utf-8"))
 app = QgsApplication([], False)
 app.initQgis()
-
-
-def run_part(code):
+line = sys.stdin.readline()
+job = json.loads(line) if line.strip() else None
+for code in (job or {}).get("parts", []):
     try:
-        exec(code, {"spec": spec, "Qgis": Qgis, "json": json, "os": os, "sys": sys})
+        exec(code, {"spec": job["spec"], "Qgis": Qgis, "json": json, "os": os, "sys": sys})
     except Exception:
         traceback.print_exc()
     sys.stdout.flush()
-
-
+app.exitQgis()
 """
 
 #: The print: reads ``spec["map"]`` (project, layout, pdf, png, dpi), prints ``GEOFIRE_MAP`` and
@@ -112,42 +112,99 @@ class ChildRun:
         return f"QGIS exited with {self.returncode}: {self.stderr.strip()[-500:]}"
 
 
-def run_child(py: str, parts: Sequence[str], spec: dict[str, Any], workdir: Path, *, timeout_s: float,
-              env: dict[str, str] | None = None) -> ChildRun:
-    """Run PyQGIS parts in one child process (one QGIS start for all of them).
+class QgisChild:
+    """A PyQGIS child process started ahead of its job (:data:`CHILD_SCRIPT`): QGIS starts (a
+    second or two) while the caller writes the files the job reads; :meth:`run` sends the job
+    and waits. Use it as a context manager: :meth:`close` stops a child that was given no job
+    and removes its private folder.
 
     Parameters
     ----------
     py : str
         The Python with PyQGIS (:func:`qgis_python`).
-    parts : sequence of str
-        Python code run one after the other in the started QGIS (:data:`PRINT_PART`, ...),
-        each with ``spec`` in its namespace.
-    spec : dict
-        What the parts read (JSON-serialisable), written to ``workdir/spec.json``.
-    workdir : Path
-        A private folder (the child's runtime folder, the spec; parts may write there).
-    timeout_s : float
-        Kill the child after this many seconds.
     env : dict of str to str or None, optional
         Extra environment variables.
-
-    Returns
-    -------
-    ChildRun
     """
-    spec_path = workdir / "spec.json"
-    spec_path.write_text(json.dumps(spec), encoding="utf-8")
-    script = CHILD_HEAD + "".join(f"run_part({p!r})\n" for p in parts) + "app.exitQgis()\n"
-    t0 = time.perf_counter()
-    try:
-        r = subprocess.run([py, "-c", script, os.fspath(spec_path)], capture_output=True, text=True,
-                           timeout=timeout_s, env={**_clean_env(os.fspath(workdir)), **(env or {})})
-    except subprocess.TimeoutExpired:
-        return ChildRun(None, "", "", round(time.perf_counter() - t0, 2), timeout_s, py)
-    except OSError as exc:
-        return ChildRun(None, "", "", round(time.perf_counter() - t0, 2), timeout_s, py, str(exc))
-    return ChildRun(r.returncode, r.stdout, r.stderr, round(time.perf_counter() - t0, 2), timeout_s, py)
+
+    def __init__(self, py: str, *, env: dict[str, str] | None = None) -> None:
+        self.python = py
+        self._tmp = tempfile.TemporaryDirectory(prefix="geofire-qgis-")
+        #: A private folder: the child's runtime folder; parts may write there.
+        self.workdir = Path(self._tmp.name)
+        # files, not pipes: a child that prints a lot never blocks on a full pipe
+        self._out = open(self.workdir / "stdout.txt", "w+", encoding="utf-8")  # noqa: SIM115 (closed by close)
+        self._err = open(self.workdir / "stderr.txt", "w+", encoding="utf-8")  # noqa: SIM115
+        self.error = ""
+        self.proc: subprocess.Popen[str] | None = None
+        try:
+            self.proc = subprocess.Popen([py, "-c", CHILD_SCRIPT], stdin=subprocess.PIPE, stdout=self._out,
+                                         stderr=self._err, text=True,
+                                         env={**_clean_env(os.fspath(self.workdir)), **(env or {})})
+        except OSError as exc:
+            self.error = str(exc)
+
+    def run(self, parts: Sequence[str], spec: dict[str, Any], *, timeout_s: float) -> ChildRun:
+        """Send the job and wait for the child to end.
+
+        Parameters
+        ----------
+        parts : sequence of str
+            Python code run one after the other in the started QGIS (:data:`PRINT_PART`, ...),
+            each with ``spec`` in its namespace.
+        spec : dict
+            What the parts read (JSON-serialisable).
+        timeout_s : float
+            Kill the child when it has not ended this many seconds after the job was sent.
+
+        Returns
+        -------
+        ChildRun
+        """
+        t0 = time.perf_counter()
+        if self.proc is None:
+            return ChildRun(None, "", "", 0.0, timeout_s, self.python, self.error)
+        assert self.proc.stdin is not None  # opened with stdin=PIPE
+        try:
+            self.proc.stdin.write(json.dumps({"parts": list(parts), "spec": spec}) + "\n")
+            self.proc.stdin.close()
+        except OSError:  # it has ended already (no PyQGIS, ...): its exit status and stderr say why
+            pass
+        try:
+            rc: int | None = self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+            rc = None
+        seconds = round(time.perf_counter() - t0, 2)
+        out, err = (self._read(f) for f in (self._out, self._err))
+        return ChildRun(rc, out, err, seconds, timeout_s, self.python)
+
+    @staticmethod
+    def _read(f: Any) -> str:
+        f.flush()
+        f.seek(0)
+        return str(f.read())
+
+    def close(self) -> None:
+        """Stop the child if it still runs (it was given no job) and remove its folder."""
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+            if self.proc.stdin is not None and not self.proc.stdin.closed:
+                try:
+                    self.proc.stdin.close()
+                except OSError:  # the pipe is broken: the child has gone
+                    pass
+        self._out.close()
+        self._err.close()
+        self._tmp.cleanup()
+
+    def __enter__(self) -> QgisChild:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def _clean_env(runtime: str) -> dict[str, str]:
@@ -229,8 +286,8 @@ def export_layout(project: str | os.PathLike[str], pdf: str | os.PathLike[str], 
         log.info("map sheet not printed: %s", why)
         return {"written": False, "reason": why}
     spec = print_spec(project, pdf, png, layout=layout, dpi=dpi)
-    with tempfile.TemporaryDirectory(prefix="geofire-qgis-") as rt:
-        run = run_child(py, [PRINT_PART], {"map": spec}, Path(rt), timeout_s=timeout_s)
+    with QgisChild(py) as child:
+        run = child.run([PRINT_PART], {"map": spec}, timeout_s=timeout_s)
     return print_report(run, spec)
 
 

@@ -20,13 +20,12 @@ from __future__ import annotations
 
 import logging
 import os
-import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from geofire.export.qgis_render import ChildRun, qgis_python, run_child
+from geofire.export.qgis_render import ChildRun, QgisChild, qgis_python
 from geofire.grid import atomic_output
 
 __all__ = ["SLD_ENV", "SLD_NS", "SLD_PART", "check_sld", "export_sld", "sld_report", "sld_spec", "sld_todo"]
@@ -36,7 +35,7 @@ log = logging.getLogger(__name__)
 #: Namespace of the SLD root element (``StyledLayerDescriptor``), SLD 1.0 and 1.1 alike.
 SLD_NS = "http://www.opengis.net/sld"
 
-#: The SLD export, a part for :func:`geofire.export.qgis_render.run_child`: reads ``spec["sld"]``
+#: The SLD export, a part for :class:`geofire.export.qgis_render.QgisChild`: reads ``spec["sld"]``
 #: (gpkg, vectors, rasters, out), writes one file per layer into ``out``, prints ``GEOFIRE_SLD``
 #: and its report as one JSON line.
 SLD_PART = r"""
@@ -139,9 +138,9 @@ def export_sld(gpkg: str | os.PathLike[str] | None, layers: Sequence[str], style
     if py is None:
         log.info("SLD styles not written: %s", why)
         return {"written": False, "reason": why, "vectors": {}, "rasters": {}, "failed": {}}
-    with tempfile.TemporaryDirectory(prefix="geofire-qgis-") as rt:
-        spec = sld_spec(gpkg, layers, todo, Path(rt))
-        run = run_child(py, [SLD_PART], {"sld": spec}, Path(rt), timeout_s=timeout_s, env=SLD_ENV)
+    with QgisChild(py, env=SLD_ENV) as child:
+        spec = sld_spec(gpkg, layers, todo, child.workdir)
+        run = child.run([SLD_PART], {"sld": spec}, timeout_s=timeout_s)
         return sld_report(run, layers, styles_dir, todo)
 
 

@@ -263,18 +263,20 @@ def export_run(run_dir: str | Path, name: str, *, reference_time: datetime, synt
     summary = read_json(Path(ex.inputs.get("fire_summary") or ex.run / "work/fire_summary.json"))
     observed_at = parse_time(summary.get("observed_at"))
 
-    layers, styles = _export_vectors(ex, observed_at)
-    if crs is None and layers:
-        crs = next(iter(layers.values())).crs
-    _export_geojson(ex, layers)
-    rasters, raster_styles, infos, s2 = _export_rasters(ex)
-    extent = _extent(layers, [i.bounds for i in infos.values()])
-    if ex.opts.qgis_project and (layers or raster_styles) and crs is not None and extent is not None:
-        _export_project(ex, layers, styles, raster_styles, infos, crs, extent, observed_at)
-    # QGIS (SLD styles, map print) works in a child process: started now, it runs beside the
-    # quicklooks and the web map, and is waited for before validation.json
-    qgis = _start_qgis(ex, list(layers), rasters)
+    # QGIS (SLD styles, map print) works in a child process started first: QGIS starts while the
+    # files it reads are written, gets its work once they are, runs beside the quicklooks and
+    # the web map, and is waited for before validation.json
+    work = _qgis_work(ex)
     try:
+        layers, styles = _export_vectors(ex, observed_at)
+        if crs is None and layers:
+            crs = next(iter(layers.values())).crs
+        _export_geojson(ex, layers)
+        rasters, raster_styles, infos, s2 = _export_rasters(ex)
+        extent = _extent(layers, [i.bounds for i in infos.values()])
+        if ex.opts.qgis_project and (layers or raster_styles) and crs is not None and extent is not None:
+            _export_project(ex, layers, styles, raster_styles, infos, crs, extent, observed_at)
+        qgis = _send_qgis(ex, work, list(layers), rasters)
         if ex.opts.quicklooks:
             _export_quicklooks(ex, layers, rasters, s2, observed_at)
         if ex.opts.web_map and layers:
@@ -283,8 +285,10 @@ def export_run(run_dir: str | Path, name: str, *, reference_time: datetime, synt
             ex.say("writing map.html")
             ex.out.update(write_web_map(ex.run, layers, title=ex.opts.place or ex.name, synthetic=ex.synthetic,
                                         reference_time=ex.reference_time, s2_stack=s2))
-    finally:
         _join_qgis(ex, qgis)
+    finally:
+        if work is not None:
+            work.close()  # stops a child that got no work (or whose export failed)
     problems = _write_validation(ex)
     if ex.opts.stac:
         _export_stac(ex, aoi_lonlat, crs, extent, observed_at)
@@ -430,49 +434,53 @@ def _layouts(ex: _Export, crs: Any, extent: tuple[float, float, float, float], l
                           version=getattr(geofire, "__version__", ""))
 
 
+def _qgis_work(ex: _Export) -> Any:
+    """The QGIS child (:class:`geofire.export.qgis_child.QgisWork`), started when the options
+    ask for SLD styles or the map print; None otherwise."""
+    if not (ex.opts.sld or (ex.opts.print_map and ex.opts.qgis_project)):
+        return None
+    from geofire.export import qgis_child
+
+    return qgis_child.QgisWork()
+
+
 @dataclass
 class _Qgis:
-    """The export's QGIS work under way: the thread waiting on the child process, the keys of
-    ``ex.out`` written before it started, and whether it exports SLDs and prints the map."""
+    """The export's QGIS work under way: the child, the keys of ``ex.out`` written before it got
+    its work, and whether it exports SLDs and prints the map."""
 
-    future: Any
+    work: Any
     before: list[str]
     sld: bool
     print_map: bool
 
 
-def _start_qgis(ex: _Export, layers: Sequence[str], rasters: Sequence[Path]) -> _Qgis | None:
-    """Start the SLD export (with ``sld``: vector layers of the GeoPackage, rasters with their
-    ``.qml``) and the map sheet print (with ``print_map`` and a project) in one QGIS child
-    process, in a thread; None when there is nothing to do."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from geofire.export import qgis_child
-
+def _send_qgis(ex: _Export, work: Any, layers: Sequence[str], rasters: Sequence[Path]) -> _Qgis | None:
+    """Give the QGIS child its work: the SLD export (with ``sld``: vector layers of the
+    GeoPackage, rasters with their ``.qml``) and the map sheet print (with ``print_map`` and a
+    project); None when there is nothing to do."""
     gpkg = ex.out.get("gpkg")
     names = list(layers) if gpkg is not None else []
     sld = ex.opts.sld and bool(names or rasters)
     project = ex.out.get("qgis_project") if ex.opts.print_map else None
-    if not sld and project is None:
+    if work is None or (not sld and project is None):
         return None
     ex.say(" and ".join([w for w, on in (("writing SLD styles", sld), ("printing the map sheet", project))
                          if on]) + " with QGIS")
-    pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="geofire-qgis")
-    future = pool.submit(qgis_child.styles_and_map, gpkg=gpkg, layers=names, styles_dir=ex.run / "styles",
-                         rasters=rasters, sld=sld, project=project, pdf=ex.run / "map.pdf", png=ex.run / "map.png")
-    pool.shutdown(wait=False)  # the thread ends with its one task
-    return _Qgis(future, list(ex.out), sld, project is not None)
+    work.send(gpkg=gpkg, layers=names, styles_dir=ex.run / "styles", rasters=rasters, sld=sld, project=project,
+              pdf=ex.run / "map.pdf", png=ex.run / "map.png")
+    return _Qgis(work, list(ex.out), sld, project is not None)
 
 
 def _join_qgis(ex: _Export, q: _Qgis | None) -> None:
-    """Wait for the QGIS child (its errors are raised here) and record what it wrote: the SLDs
+    """Wait for the QGIS child and record what it wrote: the SLDs
     (``sld_<layer>``, ``sld_raster_<name>``, also put into the GeoPackage's ``styleSLD`` column)
     and ``map.pdf``/``map.png`` (``map_pdf``, ``map_png``), in ``ex.out`` where they would be had
     they been written one after the other; what happened goes into ``validation.json`` (``sld``,
     ``map_sheet``)."""
     if q is None:
         return
-    reps = q.future.result()
+    reps = q.work.collect()
     slds: dict[str, Path] = {}
     if q.sld:
         slds = _record_sld(ex, reps["sld"])
