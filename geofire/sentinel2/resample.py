@@ -107,9 +107,33 @@ def source_window(al: Alignment, row0: int, col0: int, height: int, width: int,
 
 
 @njit(cache=True, nogil=True)
+def _columns(nc, col0, inv, W):  # pragma: no cover - numba
+    """Per output column: inside the band, the containing pixel, the left neighbour, its weight."""
+    inside = np.empty(nc, dtype=np.bool_)
+    cxs = np.zeros(nc, dtype=np.int64)
+    ixs = np.zeros(nc, dtype=np.int64)
+    rxs = np.zeros(nc, dtype=np.float64)
+    for j in range(nc):
+        u = (col0 + j + 0.5) * inv
+        inside[j] = not (u < 0.0 or u >= W)
+        if inside[j]:
+            cxs[j] = int(np.floor(u))
+            ix = int(np.floor(u - 0.5))
+            rx = 1.5 - (u - ix)
+            if ix == -1:
+                ix = 0
+                rx = 1.0
+            ixs[j] = ix
+            rxs[j] = rx
+    return inside, cxs, ixs, rxs
+
+
+@njit(cache=True, nogil=True)
 def _bilinear(src, sr0, sc0, H, W, k, row0, col0, nodata, has_nodata, out):  # pragma: no cover - numba
     nr, nc = out.shape
     inv = 1.0 / k
+    # a column's containing pixel, left neighbour and weight are the same on every row: computed once
+    inside, cxs, ixs, rxs = _columns(nc, col0, inv, W)
     for i in range(nr):
         v = (row0 + i + 0.5) * inv
         if v < 0.0 or v >= H:
@@ -122,19 +146,15 @@ def _bilinear(src, sr0, sc0, H, W, k, row0, col0, nodata, has_nodata, out):  # p
             iy = 0
             ry = 1.0
         for j in range(nc):
-            u = (col0 + j + 0.5) * inv
-            if u < 0.0 or u >= W:
+            if not inside[j]:
                 out[i, j] = np.nan
                 continue
-            cx = int(np.floor(u))
+            cx = cxs[j]
             if has_nodata and src[cy - sr0, cx - sc0] == nodata:
                 out[i, j] = np.nan
                 continue
-            ix = int(np.floor(u - 0.5))
-            rx = 1.5 - (u - ix)
-            if ix == -1:
-                ix = 0
-                rx = 1.0
+            ix = ixs[j]
+            rx = rxs[j]
             acc = 0.0
             div = 0.0
             for dy in range(2):
