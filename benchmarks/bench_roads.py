@@ -20,7 +20,8 @@ Cases (``--quick``: smaller images):
   mask read, skeletonised and traced in strips of rows) on a road-grid mask GeoTIFF, 2000 x 8000
   and 8000^2 (and 20000^2 full), each in a fresh process: peak RSS in MB (``VmHWM``) and time;
   at 8000^2 against the whole-image way it replaced (the mask read whole, skeletonised and
-  traced at once) on the same file, and whether both built the same graph (``same_graph``).
+  traced at once) on the same file, interleaved, best of 2, and whether both built the same
+  graph (``same_graph``).
   ``--graph-memory`` runs only these;
 * ``mask_to_graph``: a road-grid mask (8192^2 px full, 2048^2 quick) -> cleaned graph, vs
   scikit-image ``skeletonize`` alone (a lower bound: thinning is the first step).
@@ -268,8 +269,11 @@ def _graph_memory_cases(quick: bool) -> list[dict]:
         for h, w in [(2000, 8000), (8000, 8000)] + ([] if quick else [(20000, 20000)]):
             _write_mask(p, h, w)
             runs[h, w] = _in_child("graph", p)
-            if (h, w) == (8000, 8000):  # the whole-image way, on the same file
+            if (h, w) == (8000, 8000):  # the whole-image way, on the same file; interleaved, best of 2
                 runs["whole"] = _in_child("graph_whole", p)
+                for kind, key in (("graph", (h, w)), ("graph_whole", "whole")):
+                    again = _in_child(kind, p)
+                    runs[key] = again if again["s"] < runs[key]["s"] else runs[key]
             p.unlink()
         old = runs.pop("whole")
         for (h, w), r in runs.items():
