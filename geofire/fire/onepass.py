@@ -124,6 +124,7 @@ def ingest_with_fire_products(source: SceneSource, grid: GeoGrid, stack_path: st
             if plan.method is not None:
                 plan.burn_fit, plan.burn_fit_post = fit_decimated(strips.decimated(), strips.dec_masks, None, plan,
                                                                   params)
+            del strips  # the decimated copy: not needed by the whole-scene products
             with ThreadPoolExecutor(max_workers=max(1, min(len(writers), _threads()))) as pool:
                 out = _finish(plan, params, acc, writers, rasters, pool, out_dir, stack_path, quicklook_dir)
         except BaseException:
