@@ -70,8 +70,6 @@ _VTYPE = "car"
 #: any road, so nobody brakes into it and a shelter's entry is never the bottleneck (at 10 m/s it
 #: was: a lane at 10 m/s carries 0.43 vehicles/s, one at 20 m/s 0.51)
 _SINK_LENGTH_M, _SINK_SPEED_MPS = 100.0, 40.0
-#: libsumo's variable ids of a vehicle's road and speed (its subscriptions)
-_ROAD, _SPEED = 0x50, 0x40
 #: End of a closure (they are for good), s.
 _FOREVER_S = 1.0e9
 
@@ -556,9 +554,8 @@ class _Run:
         self.reach = self.tree.reachable()
         vehicles: list[str] = []
         roads: list[int] = []
-        for v, r in t.vehicle.getAllSubscriptionResults().items():
-            i = self.edge_index.get(r.get(_ROAD, ""))
-            if i is not None and self.res.status.get(v) == "travelling":
+        for v, i, _ in self._on_road():
+            if self.res.status.get(v) == "travelling":
                 vehicles.append(v)
                 roads.append(i)
         for v in t.simulation.getPendingVehicles():
@@ -584,14 +581,25 @@ class _Run:
                 continue
             self.route_of[v] = route
 
+    def _on_road(self) -> list[tuple[str, int, float]]:
+        """Every vehicle on a road now: its id, road index and speed (m/s).
+
+        Asked when needed (every few seconds), not subscribed: libsumo evaluates a subscription
+        after every step, for every vehicle."""
+        t = self.t
+        out = []
+        for v in t.vehicle.getIDList():
+            i = self.edge_index.get(t.vehicle.getRoadID(v))
+            if i is not None:
+                out.append((v, i, t.vehicle.getSpeed(v)))
+        return out
+
     def _sample_speeds(self) -> None:
         roads: list[int] = []
         speeds: list[float] = []
-        for r in self.t.vehicle.getAllSubscriptionResults().values():
-            i = self.edge_index.get(r.get(_ROAD, ""))
-            if i is not None:
-                roads.append(i)
-                speeds.append(r[_SPEED])
+        for _, i, speed in self._on_road():
+            roads.append(i)
+            speeds.append(speed)
         self.speeds.sample(np.array(roads, dtype=np.int64), np.array(speeds, dtype=np.float64))
 
     def _way_out(self, edge: str) -> bool:
@@ -676,8 +684,6 @@ class _Run:
             self._catch_held(now)
         for v in t.simulation.getDepartedIDList():
             self.departed.add(v)
-            if self.res.status.get(v) == "travelling":  # not caught (and removed) in this step
-                t.vehicle.subscribe(v, [_ROAD, _SPEED])
         closed = self._arrivals(now)
         # roads SUMO's rerouters close in the coming step: closed here first, so that the
         # re-planning below leads nobody over them
@@ -724,8 +730,6 @@ class _Run:
         self.res.status[v] = "caught"
         self.res.caught[v] = (now, edge)
         try:
-            if v in self.departed:  # libsumo fails the next step on a removed, subscribed vehicle
-                self.t.vehicle.unsubscribe(v)
             self.t.vehicle.remove(v)
         except Exception:  # noqa: BLE001 - already gone
             log.debug("vehicle %s already left", v)
