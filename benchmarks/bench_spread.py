@@ -22,7 +22,7 @@ overrides) over a 180 km x 180 km domain (cell = 180 km / N: 36 m at N = 5000). 
 with time, so 96 h on 180 km is the 6 h case on 10 km scaled by 16 in time and 18 in space: the
 head runs 81 km north of the ignition (row 0.75 N, 135 km from the northern edge), the rear 15 km
 south (45 km from the southern edge), the flanks 35 km either side (90 km from the side edges),
-so the fire stays inside and about 16 % of the grid (~4.1 M cells at N = 5000) burns. Same rows as
+so the fire stays inside and about 16 % of the grid (4.04 M cells at N = 5000) burns. Same rows as
 the 6 h case (time, peak RSS = VmHWM of each engine's own process, the ellipse check at 96 h).
 
 Run: ``python benchmarks/bench_spread.py [--quick] [--sizes 2000 5000] [--peer-timeout 1800] [--scaling]
