@@ -319,8 +319,9 @@ def bench(size: int, *, naive: bool | None = None, scene_dir: Path | None = None
 def bench_safe(size: int, *, scene_dir: Path | None = None, threads: int | None = None,
                two_pass: bool = False) -> list[dict[str, Any]]:
     """One row: geofire (one pass) on a .SAFE (JP2) tile vs the bare decode of its band files;
-    ``two_pass``: the ingest followed by the products from the stack in the same run (its
-    ratio in ``two_pass_*``, and whether both wrote the same raster bytes)."""
+    ``two_pass``: the ingest followed by the products from the stack in the same run, against
+    a second decode run right before it (``two_pass_*``), and whether both wrote the same
+    raster bytes."""
     threads = threads or os.cpu_count() or 1
     os.environ["GDAL_NUM_THREADS"] = str(threads)  # the decode and geofire alike (spawned children inherit it)
     work = Path(tempfile.mkdtemp(prefix="bench-s2safe-", dir="/tmp"))
@@ -343,16 +344,20 @@ def bench_safe(size: int, *, scene_dir: Path | None = None, threads: int | None 
             "peak_rss_mb": round(g["peak_rss_mb"], 1), "baseline_peak_rss_mb": round(d["peak_rss_mb"], 1),
             "gdal_num_threads": threads, "fire_px": g["fire_px"],
         }
+        row["load_avg"] = round(os.getloadavg()[0], 1)  # the shared machine's load after the one pass
         if two_pass:
             shutil.rmtree(work / "gf")
             (work / "gf").mkdir()
+            # the decode again, right before: the machine's load moves between the runs of a full tile
+            d = _in_process(_decode, scene, work)
             t = _in_process(_geofire_two_pass, scene, work / "gf")
-            row.update(two_pass_s=round(t["seconds"], 2), two_pass_ratio=round(d["seconds"] / t["seconds"], 3),
+            row.update(two_pass_baseline_s=round(d["seconds"], 2), two_pass_baseline_cpu_s=round(d["cpu_s"], 2),
+                       two_pass_s=round(t["seconds"], 2), two_pass_ratio=round(d["seconds"] / t["seconds"], 3),
                        two_pass_target_ratio=round(1.5 * d["seconds"] / t["seconds"], 3),
                        two_pass_cpu_ratio=round(d["cpu_s"] / t["cpu_s"], 3), two_pass_cpu_s=round(t["cpu_s"], 2),
                        two_pass_ingest_s=round(t["ingest_s"], 2), two_pass_products_s=round(t["products_s"], 2),
                        two_pass_peak_rss_mb=round(t["peak_rss_mb"], 1), two_pass_fire_px=t["fire_px"],
-                       same_rasters=t["digest"] == g["digest"])
+                       same_rasters=t["digest"] == g["digest"], two_pass_load_avg=round(os.getloadavg()[0], 1))
         return [row]
     finally:
         shutil.rmtree(work, ignore_errors=True)
