@@ -3,14 +3,20 @@
 styled GeoPackage against a plain pyogrio write, and a whole export of the fixture run folder.
 
     python benchmarks/bench_export.py [--quick] [--scaling] [--share RUN_DIR ...] [--phases WORKFLOW.yaml OUT]
+                                      [--again WORKFLOW.yaml RUN_DIR [REPEAT]]
 
 ``--scaling`` times both writers and their GDAL peers on 1 000 ... 30 000 polygons, fits the
 exponent of seconds against features (log-log least squares) and draws
 ``docs/img/benchmarks/export.png``. ``--share`` prints each run folder's step seconds (from its
 ``manifest.json``) and the export step's share of the steps' total. ``--phases`` reruns only the
 export step of a workflow (``geofire run WORKFLOW --from export --out OUT``, the earlier steps
-from the cache) and prints the wall seconds of each of its phases: the files, the QGIS child
-process, each quicklook, the web map; phases that run beside each other overlap.
+from the cache) and prints the wall seconds of each of its phases: the files, each quicklook,
+the web map, the QGIS child's start and the wait for it at the end (it runs beside the rest:
+its own seconds, from its work to its end, are ``sld.seconds`` in ``validation.json``).
+``--again`` runs the export step of a finished run folder again, REPEAT times, each time on a
+fresh copy of the folder, with the step's own arguments (the workflow's ``outputs`` section, the
+earlier steps' products from the manifest), and prints the seconds of each: run it with another
+checkout of ``geofire`` first on ``PYTHONPATH`` to time two versions on the same data.
 """
 
 from __future__ import annotations
@@ -125,13 +131,15 @@ def export_share(run_dir: Path) -> dict[str, Any]:
 #: (module, attribute, phase) of what ``--phases`` times; the quicklook figures are looked up
 #: in their module when drawn, so wrapping the module attribute times each of them.
 PHASES = (
+    ("", "", "imports of the export's modules (matplotlib, ...)"),
     ("geofire.export.run", "_export_vectors", "vectors + GeoPackage"),
     ("geofire.export.run", "_export_geojson", "fire.geojson + checks"),
     ("geofire.export.run", "_export_rasters", "COG checks + .qml"),
-    ("geofire.export.qgis_render", "qgis_python", "QGIS probe (child process)"),
+    ("geofire.export.qgis_render", "qgis_python", "QGIS probe (child process; no longer in the export)"),
     ("geofire.export.qgis_project", "write_qgis_project", "QGIS project .qgz"),
-    ("geofire.export.qgis_child", "styles_and_map", "QGIS child: SLD + map print (beside the rest)"),
-    ("geofire.export.run", "_export_quicklooks", "quicklooks, all (incl. matplotlib import)"),
+    ("geofire.export.qgis_child", "QgisWork.__init__", "QGIS child: start (QGIS starts beside the rest)"),
+    ("geofire.export.qgis_child", "QgisWork.collect", "QGIS child: wait for SLD + map print, check"),
+    ("geofire.export.run", "_export_quicklooks", "quicklooks, all"),
     ("geofire.export.quicklooks", "s2_views", "  quicklook s2_views"),
     ("geofire.export.quicklooks", "road_condition", "  quicklook road_condition"),
     ("geofire.export.quicklooks", "fire_spread", "  quicklook fire_spread"),
@@ -166,9 +174,21 @@ def export_phases(workflow: Path, out: Path) -> dict[str, float]:
         return wrapper
 
     # the modules that import a timed name with "from x import name" see the wrapper too
-    users = ("geofire.export.qgis_sld", "geofire.export.qgis_child", "geofire.export.run", "geofire.stages.outputs_steps")
-    for mod_name, attr, phase in PHASES:
+    users = ("geofire.export.qgis_sld", "geofire.export.qgis_child", "geofire.export.run",
+             "geofire.stages.outputs_steps")
+    t0 = time.perf_counter()
+    for mod_name in dict.fromkeys(m for m, _a, _p in PHASES if m):  # what the export would import
+        importlib.import_module(mod_name)
+    seconds[PHASES[0][2]] = time.perf_counter() - t0
+    for mod_name, attr, phase in PHASES[1:]:
         mod = importlib.import_module(mod_name)
+        if "." in attr:  # a method: wrapped on its class
+            cls_name, meth = attr.split(".")
+            cls = getattr(mod, cls_name)
+            fn = cls.__dict__[meth]
+            patched.append((cls, meth, fn))
+            setattr(cls, meth, timed(fn, phase))
+            continue
         fn = getattr(mod, attr)
         w = timed(fn, phase)
         for m in {mod_name, *users}:
@@ -184,7 +204,37 @@ def export_phases(workflow: Path, out: Path) -> dict[str, float]:
     return {phase: seconds[phase] for _m, _a, phase in PHASES if phase in seconds}
 
 
+def export_again(workflow: Path, run_dir: Path, repeat: int = 1) -> list[float]:
+    """Seconds of the export step run again on ``repeat`` fresh copies of ``run_dir``."""
+    import json
+    import shutil
+
+    from geofire.stages.outputs_steps import run_export
+    from geofire.workflow.loader import load_workflow
+    from geofire.workflow.runner import make_context
+
+    wf = load_workflow(workflow)
+    steps = json.loads((run_dir / "manifest.json").read_text())["steps"]
+    seconds = []
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as td:
+            copy = Path(td) / run_dir.resolve().name
+            shutil.copytree(run_dir, copy, symlinks=True)
+            inputs = {k: copy / v for s in steps if s["name"] != "export" for k, v in s.get("outputs", {}).items()}
+            ctx = make_context(wf, "export", run_dir=copy, inputs=inputs)
+            t = time.perf_counter()
+            run_export(ctx)
+            seconds.append(time.perf_counter() - t)
+    return seconds
+
+
 if __name__ == "__main__":
+    if "--again" in sys.argv:
+        i = sys.argv.index("--again")
+        n = int(sys.argv[i + 3]) if len(sys.argv) > i + 3 else 1
+        sec = export_again(Path(sys.argv[i + 1]), Path(sys.argv[i + 2]), n)
+        print("export step again: " + "  ".join(f"{v:.2f}" for v in sec) + " s")
+        sys.exit(0)
     if "--phases" in sys.argv:
         i = sys.argv.index("--phases")
         for phase, sec in export_phases(Path(sys.argv[i + 1]), Path(sys.argv[i + 2])).items():
