@@ -9,12 +9,14 @@ connections (the turns SUMO built) gives every road's travel time to the nearest
 
 Drivers do not all take one route: SUMO scales each road's time by a random factor in
 ``[1, noise]`` per search (``--weights.random-factor``), so they spread over routes of nearly
-the same time. Here each vehicle has its own fixed factor per road and walks down the tree's
-times: from each road it turns into the next road ``f`` with the least
-``factor(vehicle, f) * time(f) + rest(f)``, where ``rest(f)`` is the tree's time from the end of
-``f`` on, among the roads that bring it nearer (a lower time to the shelter than its road has):
-the walk always ends at a shelter entry, and two roads of equal time are shared out between the
-vehicles (:meth:`ShelterTree.routes`). With no noise the walk is the tree's own shortest path.
+the same time, none more than ``noise`` times the fastest. Here each vehicle has its own fixed
+factor in ``[1, noise]`` per road and walks down the tree: from each road it turns into the road
+``f`` with the least ``factor(vehicle, f) * time_to_shelter(f)``, among the roads that bring it
+nearer (a lower time to the shelter than its road has: the walk cannot loop and ends at a
+shelter entry) and keep its whole route within ``noise`` times the fastest from where it
+re-planned (:meth:`ShelterTree.routes`). Two roads of equal time are shared out between the
+vehicles, and a vehicle keeps its choice from one re-plan to the next while the times stay. With
+no noise the walk is the tree's own shortest path.
 
 :class:`EdgeSpeeds` gives the travel times: the mean speed of the vehicles on each road, sampled
 every few seconds and averaged over the last samples, an empty road at its free-flow speed:
@@ -77,20 +79,40 @@ def _unit(a: int, b: int) -> float:
 
 
 @njit(cache=True, inline="always")
-def _turn(c: int, key: int, succ: np.ndarray, dist: np.ndarray, travel: np.ndarray, spread: float) -> int:
-    """The road a vehicle (``key``) on road ``c`` turns into, or -1: the least noisy time among
-    the roads nearer the shelter than ``c`` (any reachable one when ``c`` itself is closed)."""
+def _turn(c: int, key: int, budget: float, succ: np.ndarray, dist: np.ndarray, travel: np.ndarray,
+          spread: float) -> int:
+    """The road a vehicle (``key``) on road ``c`` turns into, or -1.
+
+    Among the roads nearer the shelter than ``c`` (any reachable one when ``c`` itself is closed)
+    from which the shelter is still within ``budget`` (s, the time left to the vehicle's
+    detour bound, ``c`` included), the one with the least time to the shelter scaled by the
+    vehicle's own factor for it."""
     best, best_cost = -1, np.inf
     for j in range(succ.shape[1]):
         f = succ[c, j]
         if f < 0:
             break
-        if not dist[f] < dist[c]:
+        if not dist[f] < dist[c] or travel[c] + dist[f] > budget:
             continue
-        cost = dist[f] + spread * _unit(key, f) * travel[f]
+        cost = dist[f] * (1.0 + spread * _unit(key, f))
         if cost < best_cost:
             best, best_cost = f, cost
     return best
+
+
+@njit(cache=True)
+def _start_budget(c: int, succ: np.ndarray, dist: np.ndarray, travel: np.ndarray, spread: float) -> float:
+    """The detour bound from road ``c``: ``1 + spread`` times its shortest time to a shelter
+    (from a closed road: its own time plus the shortest from where it leads)."""
+    best = dist[c]
+    if not np.isfinite(best):
+        for j in range(succ.shape[1]):
+            f = succ[c, j]
+            if f < 0:
+                break
+            best = min(best, travel[c] + dist[f])
+    # a hair over, so that the shortest path itself is never cut off by rounding
+    return best * (1.0 + spread) * (1.0 + 1e-9) + 1e-9
 
 
 @njit(cache=True)
@@ -99,24 +121,24 @@ def _walk(succ: np.ndarray, dist: np.ndarray, travel: np.ndarray, is_entry: np.n
     """Every vehicle's roads down the tree, flat, with the offset of each vehicle's first road."""
     n = starts.size
     offsets = np.zeros(n + 1, dtype=np.int64)
-    for i in range(n):  # the lengths first, then the roads
-        c, m = starts[i], 1
-        while not is_entry[c]:
-            f = _turn(c, keys[i], succ, dist, travel, spread)
-            if f < 0:
-                break
-            c, m = f, m + 1
-        offsets[i + 1] = offsets[i] + m
-    flat = np.empty(offsets[n], dtype=np.int64)
-    for i in range(n):
-        c, k = starts[i], offsets[i]
-        flat[k] = c
-        while not is_entry[c]:
-            f = _turn(c, keys[i], succ, dist, travel, spread)
-            if f < 0:
-                break
-            c, k = f, k + 1
-            flat[k] = c
+    for fill in range(2):  # the lengths first, then the roads
+        flat = np.empty(offsets[n] if fill else 0, dtype=np.int64)
+        for i in range(n):
+            c, m = starts[i], 0
+            budget = _start_budget(c, succ, dist, travel, spread)
+            while True:
+                if fill:
+                    flat[offsets[i] + m] = c
+                m += 1
+                if is_entry[c]:
+                    break
+                f = _turn(c, keys[i], budget, succ, dist, travel, spread)
+                if f < 0:
+                    break
+                budget -= travel[c]
+                c = f
+            if not fill:
+                offsets[i + 1] = offsets[i] + m
     return flat, offsets
 
 
@@ -197,7 +219,8 @@ class ShelterTree:
         road
             The road each vehicle is on (or enters the network on).
         noise
-            Upper bound of the random factor on each road's travel time (1: the shortest path).
+            Upper bound of each vehicle's random factor on each road's time to the shelter, and
+            of its route's time over the fastest (1: the shortest path).
 
         Returns
         -------
