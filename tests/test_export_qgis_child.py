@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -147,6 +148,21 @@ def test_the_child_runs_the_job_it_is_sent_part_by_part(tmp_path, monkeypatch):
     assert run.returncode == 0 and run.result("GEOFIRE_A") == {"x": 1} and run.result("GEOFIRE_C") == {"n": 1}
     assert "part two broke" in run.stderr  # a failing part leaves its traceback, the next one runs
     assert not child.workdir.exists()
+
+
+def test_the_child_works_from_the_send_on_not_from_the_wait(tmp_path, monkeypatch):
+    _plain_python_child(monkeypatch)
+    flag = tmp_path / "working"
+    with qgis_render.QgisChild(sys.executable) as child:
+        child.send([f"open({str(flag)!r}, 'w').close()"], {})
+        deadline = time.monotonic() + 30
+        while not flag.exists() and time.monotonic() < deadline:  # the caller goes on meanwhile
+            time.sleep(0.05)
+        assert flag.exists()
+        run = child.wait(timeout_s=30)
+    assert run.returncode == 0
+    with pytest.raises(ValueError, match="already"):
+        child.send([], {})
 
 
 def test_a_child_given_no_work_is_stopped(monkeypatch):

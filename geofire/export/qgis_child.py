@@ -98,7 +98,7 @@ class QgisWork:
             spec["map"] = qgis_render.print_spec(project, pdf, png)
             parts.append(qgis_render.PRINT_PART)
         self._job["spec"] = spec
-        self._job["parts"] = parts
+        self._child.send(parts, spec)  # it works from now on, beside whatever the caller does next
 
     def collect(self) -> dict[str, dict[str, Any]]:
         """Wait for the child and check, place and report what it wrote.
@@ -116,8 +116,8 @@ class QgisWork:
         out = dict(self._out)
         if not (job["sld"] or job["print"]):
             return out
-        assert self._child is not None  # send() keeps the parts only with a child
-        run = self._child.run(job["parts"], job["spec"], timeout_s=self.timeout_s)
+        assert self._child is not None  # send() sent the parts only to a child
+        run = self._child.wait(timeout_s=self.timeout_s)
         if run.no_pyqgis():
             return {**out, **_without_qgis(run.no_pyqgis(), job["sld"], job["print"])}
         if job["sld"]:  # while the child's folder, where it wrote the SLDs, is still there

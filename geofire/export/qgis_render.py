@@ -114,8 +114,9 @@ class ChildRun:
 
 class QgisChild:
     """A PyQGIS child process started ahead of its job (:data:`CHILD_SCRIPT`): QGIS starts (a
-    second or two) while the caller writes the files the job reads; :meth:`run` sends the job
-    and waits. Use it as a context manager: :meth:`close` stops a child that was given no job
+    second or two) while the caller writes the files the job reads; :meth:`send` sends the job,
+    on which the child then works while the caller goes on, and :meth:`wait` waits for it
+    (:meth:`run`: both). Use it as a context manager: :meth:`close` stops a child that was given no job
     and removes its private folder.
 
     Parameters
@@ -135,6 +136,7 @@ class QgisChild:
         self._out = open(self.workdir / "stdout.txt", "w+", encoding="utf-8")  # noqa: SIM115 (closed by close)
         self._err = open(self.workdir / "stderr.txt", "w+", encoding="utf-8")  # noqa: SIM115
         self.error = ""
+        self._sent: float | None = None  # when the job was sent (perf_counter)
         self.proc: subprocess.Popen[str] | None = None
         try:
             self.proc = subprocess.Popen([py, "-c", CHILD_SCRIPT], stdin=subprocess.PIPE, stdout=self._out,
@@ -143,8 +145,8 @@ class QgisChild:
         except OSError as exc:
             self.error = str(exc)
 
-    def run(self, parts: Sequence[str], spec: dict[str, Any], *, timeout_s: float) -> ChildRun:
-        """Send the job and wait for the child to end.
+    def send(self, parts: Sequence[str], spec: dict[str, Any]) -> None:
+        """Send the job (once); the child works on it from now on (:meth:`wait` for it).
 
         Parameters
         ----------
@@ -153,31 +155,50 @@ class QgisChild:
             each with ``spec`` in its namespace.
         spec : dict
             What the parts read (JSON-serialisable).
-        timeout_s : float
-            Kill the child when it has not ended this many seconds after the job was sent.
-
-        Returns
-        -------
-        ChildRun
         """
-        t0 = time.perf_counter()
+        if self._sent is not None:
+            raise ValueError("the QGIS child was sent its job already")
+        self._sent = time.perf_counter()
         if self.proc is None:
-            return ChildRun(None, "", "", 0.0, timeout_s, self.python, self.error)
+            return
         assert self.proc.stdin is not None  # opened with stdin=PIPE
         try:
             self.proc.stdin.write(json.dumps({"parts": list(parts), "spec": spec}) + "\n")
             self.proc.stdin.close()
         except OSError:  # it has ended already (no PyQGIS, ...): its exit status and stderr say why
             pass
+
+    def wait(self, *, timeout_s: float) -> ChildRun:
+        """Wait for the child to end after :meth:`send`.
+
+        Parameters
+        ----------
+        timeout_s : float
+            Kill the child when it has not ended this many seconds after the job was sent.
+
+        Returns
+        -------
+        ChildRun
+            Its ``seconds`` count from the job's sending.
+        """
+        if self._sent is None:
+            raise ValueError("the QGIS child was sent no job (QgisChild.send)")
+        if self.proc is None:
+            return ChildRun(None, "", "", 0.0, timeout_s, self.python, self.error)
         try:
-            rc: int | None = self.proc.wait(timeout=timeout_s)
+            rc: int | None = self.proc.wait(timeout=max(0.0, self._sent + timeout_s - time.perf_counter()))
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait()
             rc = None
-        seconds = round(time.perf_counter() - t0, 2)
+        seconds = round(time.perf_counter() - self._sent, 2)
         out, err = (self._read(f) for f in (self._out, self._err))
         return ChildRun(rc, out, err, seconds, timeout_s, self.python)
+
+    def run(self, parts: Sequence[str], spec: dict[str, Any], *, timeout_s: float) -> ChildRun:
+        """:meth:`send` the job and :meth:`wait` for the child."""
+        self.send(parts, spec)
+        return self.wait(timeout_s=timeout_s)
 
     @staticmethod
     def _read(f: Any) -> str:
