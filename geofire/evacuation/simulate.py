@@ -486,9 +486,9 @@ class _Run:
     Every vehicle drives a route to the nearest open shelter entry that this loop gives it from
     one shared shortest-path tree (:class:`geofire.evacuation.replan.ShelterTree`) on the current
     travel times: when it leaves, every ``reroute_period_s`` after (when its route changed) and
-    at once after a road or a shelter closes. A closure is applied one step
-    before SUMO's rerouter closes the road, so no route still leads over it when it closes (the
-    rerouter re-routes only vehicles whose route contains a closed road).
+    at once after a road or a shelter closes. A closure is applied one step before SUMO's
+    rerouter closes the road, so no route still leads over it when it closes (the rerouter
+    re-routes only vehicles whose route contains a closed road).
     """
 
     def __init__(self, traci: Any, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSpec],
@@ -611,7 +611,7 @@ class _Run:
         return bool(self.open[i] and self.reach[i])
 
     def _closed(self, edge: str) -> None:
-        """``edge`` (a road or a shelter's entry) has closed: the trees are to be recomputed."""
+        """``edge`` (a road or a shelter's entry) has closed: the tree is to be recomputed."""
         self.open[self.edge_index[edge]] = False
         self.reach = None
 
@@ -682,8 +682,7 @@ class _Run:
         if newly:  # a vehicle waiting for its first road is caught when that road burns
             self._catch_waiting(now)
             self._catch_held(now)
-        for v in t.simulation.getDepartedIDList():
-            self.departed.add(v)
+        self.departed.update(t.simulation.getDepartedIDList())
         closed = self._arrivals(now)
         # roads SUMO's rerouters close in the coming step: closed here first, so that the
         # re-planning below leads nobody over them
@@ -898,7 +897,7 @@ def _run(d: Path, net: SimNetwork, trips: Sequence[Trip], sinks: Sequence[SinkSp
          progress: Callable[[str], None] | None) -> SimResult:
     import libsumo as traci
 
-    # no rerouting device: the routes come from the loop's shared trees (_Run), SUMO drives them
+    # no rerouting device: the routes come from the loop's shared tree (_Run), SUMO drives them
     cmd = ["sumo", "-n", str(d / "net.net.xml"), "-r", str(d / "types.rou.xml"),
            "-a", f"{d / 'edgedata.add.xml'},{d / 'closures.add.xml'}",
            "--time-to-teleport", "-1", "--no-step-log", "true", "--no-warnings", "true",
