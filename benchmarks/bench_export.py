@@ -136,7 +136,9 @@ PHASES = (
     ("geofire.export.run", "_export_geojson", "fire.geojson + checks"),
     ("geofire.export.run", "_export_rasters", "COG checks + .qml"),
     ("geofire.export.qgis_render", "qgis_python", "QGIS probe (child process; no longer in the export)"),
+    ("geofire.export.qgis_sld", "export_sld", "SLD styles (a QGIS child of their own: older versions)"),
     ("geofire.export.qgis_project", "write_qgis_project", "QGIS project .qgz"),
+    ("geofire.export.qgis_render", "export_layout", "map print (a QGIS child of its own: older versions)"),
     ("geofire.export.qgis_child", "QgisWork.__init__", "QGIS child: start (QGIS starts beside the rest)"),
     ("geofire.export.qgis_child", "QgisWork.collect", "QGIS child: wait for SLD + map print, check"),
     ("geofire.export.run", "_export_quicklooks", "quicklooks, all"),
@@ -177,11 +179,17 @@ def export_phases(workflow: Path, out: Path) -> dict[str, float]:
     users = ("geofire.export.qgis_sld", "geofire.export.qgis_child", "geofire.export.run",
              "geofire.stages.outputs_steps")
     t0 = time.perf_counter()
+    present = {}
     for mod_name in dict.fromkeys(m for m, _a, _p in PHASES if m):  # what the export would import
-        importlib.import_module(mod_name)
+        try:
+            present[mod_name] = importlib.import_module(mod_name)
+        except ModuleNotFoundError:  # a module of another version of geofire
+            pass
     seconds[PHASES[0][2]] = time.perf_counter() - t0
     for mod_name, attr, phase in PHASES[1:]:
-        mod = importlib.import_module(mod_name)
+        mod = present.get(mod_name)
+        if mod is None or not hasattr(mod, attr.split(".")[0]):
+            continue
         if "." in attr:  # a method: wrapped on its class
             cls_name, meth = attr.split(".")
             cls = getattr(mod, cls_name)
@@ -192,7 +200,10 @@ def export_phases(workflow: Path, out: Path) -> dict[str, float]:
         fn = getattr(mod, attr)
         w = timed(fn, phase)
         for m in {mod_name, *users}:
-            um = importlib.import_module(m)
+            try:
+                um = importlib.import_module(m)
+            except ModuleNotFoundError:
+                continue
             if getattr(um, attr, None) is fn:
                 patched.append((um, attr, fn))
                 setattr(um, attr, w)
