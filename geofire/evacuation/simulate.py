@@ -444,8 +444,10 @@ def closing_times_stepped(net: SimNetwork, step_s: float) -> SimNetwork:
 
 def _write_closures(d: Path, net: SimNetwork) -> None:
     """``closures.add.xml``: SUMO rerouters closing the roads to cars from their closing times
-    on (``closingReroute``), one rerouter per closing time. Vehicles entering a closed road or
-    one that leads into it are re-routed at once; the rerouting devices avoid it from then on.
+    on (``closingReroute``), one rerouter per closing time: no vehicle enters a closed road. The
+    stepping loop re-plans every route round a road one step before it closes; a vehicle whose
+    route still leads over it when it enters a road into it (one with no other way) is re-routed
+    by SUMO's own router, or waits.
 
     SUMO's own closures rather than lane permissions changed over TraCI: SUMO 1.28 crashes (a
     segmentation fault inside the step) one step after lanes are closed that way under heavy
