@@ -39,8 +39,7 @@ from geofire.fire.products import (
     quicklooks_of,
 )
 from geofire.grid import GeoGrid, open_raster
-from geofire.sentinel2.bands import BAND_NAMES, canonical_band
-from geofire.sentinel2.ingest import GDAL_CACHE_MB, BlockWriter, _threads, ingest, iter_strips
+from geofire.sentinel2.ingest import GDAL_CACHE_MB, BlockWriter, _threads, ingest, iter_strips, stack_band_names
 from geofire.sentinel2.readers import SceneSource
 from geofire.sentinel2.stack import Scene
 
@@ -101,9 +100,7 @@ def ingest_with_fire_products(source: SceneSource, grid: GeoGrid, stack_path: st
     import rasterio
 
     _check_params(params)
-    names = [canonical_band(b) or b for b in (bands or source.band_names)]
-    source.require(names, "the requested stack")
-    names = [b for b in BAND_NAMES if b in names]
+    names = stack_band_names(source, bands)
     tags = {**source.info.tags(), **(extra_tags or {})}
     plan = _plan_for(grid, set(names), {k: str(v) for k, v in tags.items()}, params, None)
     stack_path, masks_path, out_dir = Path(stack_path), Path(masks_path), Path(out_dir)

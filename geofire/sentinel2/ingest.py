@@ -45,7 +45,7 @@ from geofire.sentinel2.stack import (
     scl_to_uint8,
 )
 
-__all__ = ["BlockWriter", "StripConsumer", "ingest", "iter_strips", "MASK_CODES_TAG"]
+__all__ = ["BlockWriter", "StripConsumer", "ingest", "iter_strips", "stack_band_names", "MASK_CODES_TAG"]
 
 log = logging.getLogger(__name__)
 
@@ -203,9 +203,7 @@ def _ingest(source: SceneSource, grid: GeoGrid, stack_path: str | Path, masks_pa
     """Read ``bands`` (default: all present) of ``source`` onto ``grid`` strip by strip and
     write the stack and mask files; each strip also goes to ``consumer`` (in a worker thread,
     beside the reading of the next strip). Returns a :class:`Scene` *without pixels*."""
-    names = [canonical_band(b) or b for b in (bands or source.band_names)]
-    source.require(names, "the requested stack")
-    names = [b for b in BAND_NAMES if b in names]
+    names = stack_band_names(source, bands)
     rs = Resampling[resampling]
     tags = source.info.tags()
     tags.update(extra_tags or {})
@@ -330,6 +328,20 @@ class _StripFeed:
             for f in self.futures:
                 f.cancel()
             self.pool.shutdown(wait=True)
+
+
+def stack_band_names(source: SceneSource, bands: Sequence[str] | None) -> list[str]:
+    """The stack's bands: ``bands`` (default: all of ``source``) by their canonical names, in
+    band order.
+
+    Raises
+    ------
+    MissingBandsError
+        If a requested band is not in ``source``.
+    """
+    names = [canonical_band(b) or b for b in (bands or source.band_names)]
+    source.require(names, "the requested stack")
+    return [b for b in BAND_NAMES if b in names]
 
 
 def _threads() -> int:
