@@ -11,7 +11,6 @@ the two reports those functions return, with the same files written.
 
 from __future__ import annotations
 
-import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,8 +19,6 @@ from typing import Any
 from geofire.export import qgis_render, qgis_sld
 
 __all__ = ["QgisWork", "styles_and_map"]
-
-log = logging.getLogger(__name__)
 
 
 class QgisWork:
@@ -165,9 +162,7 @@ def _without_qgis(why: str, sld: bool, print_map: bool) -> dict[str, dict[str, A
     """The reports when no Python with PyQGIS can run the child (as the functions alone give)."""
     out: dict[str, dict[str, Any]] = {}
     if sld:
-        log.info("SLD styles not written: %s", why)
-        out["sld"] = {"written": False, "reason": why, "vectors": {}, "rasters": {}, "failed": {}}
+        out["sld"] = qgis_sld.without_qgis(why)
     if print_map:
-        log.info("map sheet not printed: %s", why)
-        out["map_sheet"] = {"written": False, "reason": why}
+        out["map_sheet"] = qgis_render.without_qgis(why)
     return out

@@ -28,7 +28,7 @@ from typing import Any
 from geofire.export.qgis_layout import LAYOUT_NAME
 
 __all__ = ["CHILD_SCRIPT", "PRINT_PART", "ChildRun", "QgisChild", "export_layout", "no_pyqgis", "print_report",
-           "print_spec", "qgis_python", "qgis_python_unchecked"]
+           "print_spec", "qgis_python", "qgis_python_unchecked", "without_qgis"]
 
 log = logging.getLogger(__name__)
 
@@ -304,8 +304,7 @@ def export_layout(project: str | os.PathLike[str], pdf: str | os.PathLike[str], 
     """
     py, why = qgis_python()
     if py is None:
-        log.info("map sheet not printed: %s", why)
-        return {"written": False, "reason": why}
+        return without_qgis(why)
     spec = print_spec(project, pdf, png, layout=layout, dpi=dpi)
     with QgisChild(py) as child:
         run = child.run([PRINT_PART], {"map": spec}, timeout_s=timeout_s)
@@ -354,6 +353,12 @@ def print_report(run: ChildRun, spec: dict[str, Any]) -> dict[str, Any]:
     os.replace(tmp_png, spec["final_png"])
     rep["written"] = True
     return rep
+
+
+def without_qgis(why: str) -> dict[str, Any]:
+    """The report of :func:`export_layout` when no Python with PyQGIS can print."""
+    log.info("map sheet not printed: %s", why)
+    return {"written": False, "reason": why}
 
 
 def _failed(reason: str, *tmp: Path) -> dict[str, Any]:

@@ -28,7 +28,8 @@ from typing import Any
 from geofire.export.qgis_render import ChildRun, QgisChild, qgis_python
 from geofire.grid import atomic_output
 
-__all__ = ["SLD_ENV", "SLD_NS", "SLD_PART", "check_sld", "export_sld", "sld_report", "sld_spec", "sld_todo"]
+__all__ = ["SLD_ENV", "SLD_NS", "SLD_PART", "check_sld", "export_sld", "sld_report", "sld_spec", "sld_todo",
+           "without_qgis"]
 
 log = logging.getLogger(__name__)
 
@@ -136,8 +137,7 @@ def export_sld(gpkg: str | os.PathLike[str] | None, layers: Sequence[str], style
         return nothing
     py, why = qgis_python()
     if py is None:
-        log.info("SLD styles not written: %s", why)
-        return {"written": False, "reason": why, "vectors": {}, "rasters": {}, "failed": {}}
+        return without_qgis(why)
     with QgisChild(py, env=SLD_ENV) as child:
         spec = sld_spec(gpkg, layers, todo, child.workdir)
         run = child.run([SLD_PART], {"sld": spec}, timeout_s=timeout_s)
@@ -231,6 +231,12 @@ def _place(results: dict[str, Any], dst: dict[str, Path], failed: dict[str, str]
             tmp.write_text(text, encoding="utf-8")
         placed[name] = target
     return placed
+
+
+def without_qgis(why: str) -> dict[str, Any]:
+    """The report of :func:`export_sld` when no Python with PyQGIS can run the export."""
+    log.info("SLD styles not written: %s", why)
+    return {"written": False, "reason": why, "vectors": {}, "rasters": {}, "failed": {}}
 
 
 def _nothing(reason: str) -> dict[str, Any]:
