@@ -22,8 +22,8 @@ import numpy as np
 
 from geofire.errors import ConfigError, InputDataError
 
-__all__ = ["resolve_bands", "segment_ortho", "build_road_graph", "mask_on_metric_grid", "plot_road_graph",
-           "VectorOptions", "dem_elevation"]
+__all__ = ["resolve_bands", "segment_ortho", "build_road_graph", "mask_on_metric_grid", "metric_grid",
+           "plot_road_graph", "VectorOptions", "dem_elevation"]
 
 log = logging.getLogger(__name__)
 
@@ -200,22 +200,44 @@ def _metric_res(grid: Any) -> float:
 def mask_on_metric_grid(mask_path: str | os.PathLike[str], crs: Any) -> tuple[np.ndarray, Any]:
     """Read a road mask; if it is not in ``crs`` (e.g. a lon/lat ortho), warp it (nearest) to
     ``crs`` at the same pixel size in metres. Returns (mask uint8, grid)."""
-    from pyproj import CRS
-    from rasterio.warp import calculate_default_transform
-
     from geofire.grid import GeoGrid, open_raster, reproject_array
 
-    dst = CRS.from_user_input(crs)
     with open_raster(mask_path) as ds:
         grid = GeoGrid.from_dataset(ds)
         m = ds.read(1)
-    if grid.crs == dst:
+    g2 = metric_grid(grid, crs)
+    if g2 is grid:
         return m, grid
-    res = _metric_res(grid)
-    t, w, h = calculate_default_transform(grid.crs, dst, grid.width, grid.height, *grid.bounds, resolution=res)
-    g2 = GeoGrid(int(w), int(h), t, dst)
     out = reproject_array(m, grid, g2, resampling="nearest", src_nodata=255, dst_nodata=255, dtype="uint8")
     return out, g2
+
+
+def metric_grid(grid: Any, crs: Any) -> Any:
+    """The grid a road mask on ``grid`` is traced on: ``grid`` itself when it is in ``crs``, else
+    ``crs`` over the same bounds at the same pixel size in metres.
+
+    Parameters
+    ----------
+    grid : GeoGrid
+        The mask's own grid.
+    crs : Any
+        Processing CRS (projected, metres).
+
+    Returns
+    -------
+    GeoGrid
+    """
+    from pyproj import CRS
+    from rasterio.warp import calculate_default_transform
+
+    from geofire.grid import GeoGrid
+
+    dst = CRS.from_user_input(crs)
+    if grid.crs == dst:
+        return grid
+    t, w, h = calculate_default_transform(grid.crs, dst, grid.width, grid.height, *grid.bounds,
+                                          resolution=_metric_res(grid))
+    return GeoGrid(int(w), int(h), t, dst)
 
 
 def dem_elevation(dem_path: str | os.PathLike[str], crs: Any,

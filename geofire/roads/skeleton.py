@@ -284,7 +284,7 @@ def mask_file_to_graph(mask_path: str | os.PathLike[str], crs: Any, params: Grap
     """Road mask GeoTIFF -> cleaned road graph, reading the mask a strip of rows at a time.
 
     A mask in another CRS than ``crs`` (e.g. a lon/lat ortho) is read through a warped view
-    (nearest) onto the grid :func:`geofire.roads.pipeline.mask_on_metric_grid` would warp it to:
+    (nearest) onto :func:`geofire.roads.pipeline.metric_grid`:
     ``crs`` at the same pixel size in metres.
 
     Parameters
@@ -310,27 +310,23 @@ def mask_file_to_graph(mask_path: str | os.PathLike[str], crs: Any, params: Grap
     """
     from contextlib import ExitStack
 
-    from pyproj import CRS
     from rasterio.enums import Resampling
     from rasterio.vrt import WarpedVRT
-    from rasterio.warp import calculate_default_transform
 
     from geofire.grid import GeoGrid, open_raster, reading_pixels
-    from geofire.roads.pipeline import _metric_res
+    from geofire.roads.pipeline import metric_grid
     from geofire.roads.windowed import raster_reader, trace_mask
 
     prm = params or GraphParams()
-    dst = CRS.from_user_input(crs)
     with ExitStack() as stack:
         ds = stack.enter_context(open_raster(mask_path))
         stack.enter_context(reading_pixels(mask_path))
-        grid = GeoGrid.from_dataset(ds)
-        if grid.crs != dst:
-            t, w, h = calculate_default_transform(grid.crs, dst, grid.width, grid.height, *grid.bounds,
-                                                  resolution=_metric_res(grid))
-            grid = GeoGrid(int(w), int(h), t, dst)
-            ds = stack.enter_context(WarpedVRT(ds, crs=dst, transform=t, width=int(w), height=int(h),
-                                               resampling=Resampling.nearest, src_nodata=255, nodata=255))
+        own = GeoGrid.from_dataset(ds)
+        grid = metric_grid(own, crs)
+        if grid is not own:
+            ds = stack.enter_context(WarpedVRT(ds, crs=grid.crs, transform=grid.transform, width=grid.width,
+                                               height=grid.height, resampling=Resampling.nearest,
+                                               src_nodata=255, nodata=255))
         read, shape = raster_reader(ds)
         traced = trace_mask(read, shape, prm.min_blob_px, strips)
     return _graph_of_trace(*traced, grid, prm), grid
