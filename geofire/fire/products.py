@@ -463,7 +463,7 @@ def block_products(plan: _Plan, params: FireParams, acc: _Accumulators, writers:
     contextual tests' halo), its mask codes and pre-fire bands (``core``), written into
     ``writers`` and ``acc``. ``defer_burned``: keep the burned-area rule's hidden and
     unburnable pixels in ``acc.burn_raw`` / ``acc.burn_idx_valid`` for
-    :func:`classify_deferred` (the rule is fitted after the pass)."""
+    the pass to classify once the rule is fitted (:mod:`geofire.fire.onepass`)."""
     bands_c = {k: _crop(v, core, padded) for k, v in bands_p.items()}
     valid_c = np.ones(bands_c[next(iter(bands_c))].shape, dtype=bool)
     for v in bands_c.values():
@@ -489,17 +489,18 @@ def block_products(plan: _Plan, params: FireParams, acc: _Accumulators, writers:
     if plan.do_dnbr and pre_c is not None:
         _change_block(plan, params, acc, writers, bands_c, pre_c, unobs, core)
     # --- burned area (raw threshold; cleaned globally later)
-    if plan.method is not None and acc.burn_raw is not None and acc.burn_idx_valid is not None and defer_burned:
-        sl = core.toslices()
+    if plan.method is None or acc.burn_raw is None or acc.burn_idx_valid is None:
+        return
+    sl = core.toslices()
+    if defer_burned:
         acc.burn_raw[sl], acc.burn_idx_valid[sl] = burned.hidden_and_unburnable(bands_c, unobserved=unobs)
-    elif plan.method is not None and acc.burn_raw is not None and acc.burn_idx_valid is not None:
+    else:
         assert plan.burn_fit is not None and acc.burn_conf is not None
         blk = burned.classify(bands_c, pre=pre_c if plan.method in burned.CHANGE_METHODS else None,
                               unobserved=unobs, method=plan.method, fit=plan.burn_fit,
                               threshold=params.burned_threshold, nir=params.nir_band)
         if plan.burn_fit_post is not None and pre_c is not None:
             blk = _single_image_where_unseen(plan, params, acc, blk, bands_c, pre_c, unobs)
-        sl = core.toslices()
         acc.burn_raw[sl] = blk.raw
         acc.burn_idx_valid[sl] = blk.valid
         acc.burn_conf[sl] = np.round(blk.confidence * 254).astype("uint8")
