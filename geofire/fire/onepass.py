@@ -106,7 +106,7 @@ def ingest_with_fire_products(source: SceneSource, grid: GeoGrid, stack_path: st
     stack_path, masks_path, out_dir = Path(stack_path), Path(masks_path), Path(out_dir)
     kw: dict[str, Any] = {"bands": bands, "block": params.block, "resampling": resampling, "progress": progress,
                           "extra_tags": extra_tags}
-    if not _one_pass_applies(plan, params, len(list(iter_strips(grid, params.block)))):
+    if not _one_pass_applies(plan, params):
         scene = ingest(source, grid, stack_path, masks_path, **kw)
         return scene, compute_fire_products(stack_path, masks_path, out_dir, params, quicklook_dir=quicklook_dir,
                                             progress=progress)
@@ -131,11 +131,11 @@ def ingest_with_fire_products(source: SceneSource, grid: GeoGrid, stack_path: st
     return scene, out
 
 
-def _one_pass_applies(plan: _Plan, params: FireParams, n_strips: int) -> bool:
+def _one_pass_applies(plan: _Plan, params: FireParams) -> bool:
     """The pass applies the burned-area rule after the fit to an index raster it wrote, so the
     rule's index must be one of them (the post-fire indices of :func:`burned.fit`); strips
-    must hold the active-fire tests' halo twice."""
-    if n_strips > 1 and params.block < 2 * plan.halo:
+    must hold the active-fire tests' halo twice (the ingest's own test, which would raise)."""
+    if plan.grid.height > params.block and params.block < 2 * plan.halo:
         return False
     if plan.method is None:
         return True
