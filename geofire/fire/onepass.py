@@ -113,7 +113,7 @@ def ingest_with_fire_products(source: SceneSource, grid: GeoGrid, stack_path: st
     with rasterio.Env(GDAL_CACHEMAX=GDAL_CACHE_MB):
         acc = _Accumulators.allocate(plan)
         writers, rasters = _open_writers(plan, params, out_dir)
-        strips = _FireStrips(plan, params, acc, writers, len(names))
+        strips = _FireStrips(plan, params, acc, writers, names)
         try:
             scene = ingest(source, grid, stack_path, masks_path, consumer=strips, **kw)
             for w in writers.values():
@@ -186,15 +186,15 @@ class _FireStrips:
     :func:`fit_step`-th row and column of it kept for the burned-area fit."""
 
     def __init__(self, plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter],
-                 n_bands: int) -> None:
+                 names: list[str]) -> None:
         self.plan, self.params, self.acc, self.writers = plan, params, acc, writers
         self.halo = plan.halo
         self.step = fit_step(plan.grid) if plan.method is not None else 0
         h, w = plan.grid.shape
         shape = (-(-h // self.step), -(-w // self.step)) if self.step else (0, 0)
-        self.dec = np.empty((n_bands, *shape), dtype="float32")
+        self.names = names  # the stack's bands, the keys of every strip's bands
+        self.dec = np.empty((len(names), *shape), dtype="float32")
         self.dec_masks = np.empty(shape, dtype="uint8")
-        self.names: list[str] = []
 
     def __call__(self, bands: dict[str, np.ndarray], masks: np.ndarray, padded: Window, core: Window) -> None:
         p0, c0, c1 = int(padded.row_off), int(core.row_off), int(core.row_off + core.height)
@@ -215,7 +215,6 @@ class _FireStrips:
         first = -(-c0 // step) * step
         if first >= c1:
             return
-        self.names = list(bands)
         rows = slice(first - c0 + off, c1 - c0 + off, step)
         d0 = first // step
         n = len(range(first, c1, step))
