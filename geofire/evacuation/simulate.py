@@ -517,12 +517,13 @@ class _Run:
         conn_from = np.array([a for a, _ in pairs], dtype=np.int64)
         conn_to = np.array([b for _, b in pairs], dtype=np.int64)
         self.open = np.ones(len(edges), dtype=bool)
-        self.sink_edges = np.array([self.edge_index[SINK_PREFIX + s.id] for s in sinks], dtype=np.int64)
+        sink_edges = np.array([self.edge_index[SINK_PREFIX + s.id] for s in sinks], dtype=np.int64)
         self.length_m = np.array([max(ln.length_m, 0.1) for ln in net.links] + [_SINK_LENGTH_M] * len(sinks))
         free = np.array([ln.speed_mps for ln in net.links] + [_SINK_SPEED_MPS] * len(sinks))
-        self.tree = ShelterTree(conn_from, conn_to, len(edges), self.sink_edges)
+        self.tree = ShelterTree(conn_from, conn_to, len(edges), sink_edges)
         self.speeds = EdgeSpeeds(free, max(1, round(p.speed_window_s / p.speed_sample_s)))
         self.reach: np.ndarray | None = None  # recomputed after a closure
+        self._asked: tuple[float, list[tuple[str, int, float]]] | None = None  # the last _on_road
         self.next_replan = 0.0
         self.next_sample = p.speed_sample_s
         # each vehicle's own random factors per road (its route choice among near-equal ones)
@@ -586,14 +587,18 @@ class _Run:
     def _on_road(self) -> list[tuple[str, int, float]]:
         """Every vehicle on a road now: its id, road index and speed (m/s).
 
-        Asked when needed (every few seconds), not subscribed: libsumo evaluates a subscription
-        after every step, for every vehicle."""
+        Asked when needed (every few seconds; once a step however often it is needed in it), not
+        subscribed: libsumo evaluates a subscription after every step, for every vehicle."""
         t = self.t
+        now = t.simulation.getTime()
+        if self._asked is not None and self._asked[0] == now:  # sampled and re-planned in one step
+            return self._asked[1]
         out = []
         for v in t.vehicle.getIDList():
             i = self.edge_index.get(t.vehicle.getRoadID(v))
             if i is not None:
                 out.append((v, i, t.vehicle.getSpeed(v)))
+        self._asked = (now, out)
         return out
 
     def _sample_speeds(self) -> None:
