@@ -278,7 +278,6 @@ class _StripFeed:
         self.futures: deque[Future[None]] = deque()
         self.k = 0  # strips handed over so far
         self.prev_rows = 0  # rows of the previous strip
-        self.r0 = 0  # first grid row of the current strip
         self.c0 = 0  # first row of the next core
 
     def next_buffer(self, rows: int) -> np.ndarray:
