@@ -167,12 +167,7 @@ def _rss_mb() -> float:
 def _geofire_two_pass(scene: Path, out: Path, q: Any) -> None:
     """The ingest, then the products from the written stack (the path of a workflow whose
     products need a pre-fire composite made after the ingest)."""
-    from geofire.fire.products import (
-        FireParams,
-        compute_fire_products,
-        write_summary,
-        write_vectors,
-    )
+    from geofire.fire.products import FireParams, compute_fire_products
     from geofire.sentinel2.ingest import ingest
     from geofire.sentinel2.readers import open_source
     from geofire.sentinel2.stack import grid_for_source
@@ -184,20 +179,14 @@ def _geofire_two_pass(scene: Path, out: Path, q: Any) -> None:
     t1, c1 = time.perf_counter(), time.process_time()
     res = compute_fire_products(out / "s2_stack.tif", out / "s2_masks.tif", out / "rasters",
                                 FireParams(block=1024, quicklooks=False))
-    write_vectors(out / "fire.gpkg", res.vectors)
-    write_summary(out / "fire_summary.json", res.summary)
-    t2, c2 = time.perf_counter(), time.process_time()
-    q.put({"seconds": t2 - t0, "ingest_s": t1 - t0, "products_s": t2 - t1, "peak_rss_mb": _rss_mb(),
-           "cpu_s": c2 - c0, "ingest_cpu_s": c1 - c0, "products_cpu_s": c2 - c1,
-           "fire_px": res.summary["active_fire"]["n_pixels"], "burned_ha": res.summary["burned_area"]["area_ha"],
-           "digest": _digest(out / "rasters")})
+    _report(q, res, out, (t0, c0), (t1, c1))
 
 
 def _geofire(scene: Path, out: Path, q: Any) -> None:
     """The ingest with every per-pixel product computed from its strips (one pass), then the
     whole-scene products (:func:`geofire.fire.onepass.ingest_with_fire_products`)."""
     from geofire.fire.onepass import ingest_with_fire_products
-    from geofire.fire.products import FireParams, write_summary, write_vectors
+    from geofire.fire.products import FireParams
     from geofire.sentinel2.readers import open_source
     from geofire.sentinel2.stack import grid_for_source
 
@@ -206,13 +195,28 @@ def _geofire(scene: Path, out: Path, q: Any) -> None:
     grid = grid_for_source(src, 10.0)
     _, res = ingest_with_fire_products(src, grid, out / "s2_stack.tif", out / "s2_masks.tif", out / "rasters",
                                        FireParams(block=1024, quicklooks=False))
+    _report(q, res, out, (t0, c0), None)
+
+
+def _report(q: Any, res: Any, out: Path, start: tuple[float, float], split: tuple[float, float] | None) -> None:
+    """Write the vector layers and summary of ``res``, then put geofire's row on ``q``:
+    wall and CPU seconds since ``start``, split into ingest and products at ``split`` (the
+    two-pass path; None for the one pass, whose phases overlap)."""
+    from geofire.fire.products import write_summary, write_vectors
+
     write_vectors(out / "fire.gpkg", res.vectors)
     write_summary(out / "fire_summary.json", res.summary)
     t2, c2 = time.perf_counter(), time.process_time()
-    q.put({"seconds": t2 - t0, "ingest_s": None, "products_s": None, "peak_rss_mb": _rss_mb(),
-           "cpu_s": c2 - c0, "ingest_cpu_s": None, "products_cpu_s": None,
-           "fire_px": res.summary["active_fire"]["n_pixels"], "burned_ha": res.summary["burned_area"]["area_ha"],
-           "digest": _digest(out / "rasters")})
+    t0, c0 = start
+    row: dict[str, Any] = {
+        "seconds": t2 - t0, "ingest_s": None, "products_s": None, "peak_rss_mb": _rss_mb(),
+        "cpu_s": c2 - c0, "ingest_cpu_s": None, "products_cpu_s": None,
+        "fire_px": res.summary["active_fire"]["n_pixels"], "burned_ha": res.summary["burned_area"]["area_ha"],
+        "digest": _digest(out / "rasters")}
+    if split is not None:
+        t1, c1 = split
+        row.update(ingest_s=t1 - t0, products_s=t2 - t1, ingest_cpu_s=c1 - c0, products_cpu_s=c2 - c1)
+    q.put(row)
 
 
 def _digest(folder: Path) -> str:
