@@ -69,7 +69,7 @@ from geofire.errors import ConfigError, MissingBandsError
 from geofire.fire import guards, indices
 
 __all__ = ["BurnedArea", "BurnBlock", "BurnFit", "apply_fit", "burned_area", "classify", "clean_mask", "choose_method",
-           "finalize", "fit", "hidden_and_unburnable", "sample_for_fit", "THRESHOLDS", "METHODS"]
+           "finalize", "fit", "hidden_and_unburnable", "post_fire_indices", "sample_for_fit", "THRESHOLDS", "METHODS"]
 
 log = logging.getLogger(__name__)
 
@@ -184,6 +184,27 @@ def _has_nir(present: Collection[str], nir: str) -> bool:
     return any(b in present for b in (nir, "B8A", "B08"))
 
 
+def post_fire_indices(present: Collection[str], nir: str = "B8A") -> set[str]:
+    """The post-fire indices the bands allow: ``nbr2`` (B11 + B12), ``nbr`` (NIR + B12).
+
+    Parameters
+    ----------
+    present : collection of str
+        Canonical band names (a mapping's keys work too).
+    nir : str
+        Preferred NIR band (``B8A`` or ``B08``; the other one serves too).
+
+    Returns
+    -------
+    set of str
+        A subset of ``{"nbr2", "nbr"}``.
+    """
+    out = {"nbr2"} if "B11" in present and "B12" in present else set()
+    if _has_nir(present, nir) and "B12" in present:
+        out.add("nbr")
+    return out
+
+
 def choose_method(present: Collection[str], pre_present: Collection[str] | None, method: str = "auto",
                   nir: str = "B8A") -> str:
     """The burned-area method for the bands present.
@@ -216,7 +237,8 @@ def choose_method(present: Collection[str], pre_present: Collection[str] | None,
     """
     if method != "auto" and method not in THRESHOLDS:
         raise ConfigError(f"burned_area.method {method!r}: choose auto, {', '.join(THRESHOLDS)}")
-    post_ok = {"nbr2": "B11" in present and "B12" in present, "nbr": _has_nir(present, nir) and "B12" in present}
+    post = post_fire_indices(present, nir)
+    post_ok = {"nbr2": "nbr2" in post, "nbr": "nbr" in post}
     post_ok["adaptive"] = post_ok["nbr2"] or post_ok["nbr"]
     post_ok["dnbr"] = (post_ok["nbr"] and pre_present is not None and _has_nir(pre_present, nir)
                        and "B12" in pre_present)
@@ -234,10 +256,11 @@ def choose_method(present: Collection[str], pre_present: Collection[str] | None,
 
 def _post_features(bands: Mapping[str, np.ndarray], nir: str) -> dict[str, np.ndarray]:
     """The post-fire indices the bands allow: ``nbr2`` (B11 + B12), ``nbr`` (NIR + B12)."""
+    post = post_fire_indices(bands, nir)
     out: dict[str, np.ndarray] = {}
-    if "B11" in bands and "B12" in bands:
+    if "nbr2" in post:
         out["nbr2"] = indices.nbr2(bands)
-    if _has_nir(bands, nir) and "B12" in bands:
+    if "nbr" in post:
         out["nbr"] = indices.nbr(bands, nir)
     return out
 

@@ -142,10 +142,7 @@ def _one_pass_applies(plan: _Plan, params: FireParams) -> bool:
     if plan.method in burned.CHANGE_METHODS:
         return False
     needed = {"nbr2", "nbr"} if plan.method == "adaptive" else {plan.method}
-    possible = {"nbr2"} if {"B11", "B12"} <= plan.present else set()
-    if "B12" in plan.present and any(b in plan.present for b in (params.nir_band, "B8A", "B08")):
-        possible.add("nbr")
-    return (needed & possible) <= set(plan.idx_names)
+    return (needed & burned.post_fire_indices(plan.present, params.nir_band)) <= set(plan.idx_names)
 
 
 def _finish(plan: _Plan, params: FireParams, acc: _Accumulators, writers: dict[str, BlockWriter],
