@@ -166,15 +166,13 @@ def _classify_deferred(plan: _Plan, params: FireParams, acc: _Accumulators, inde
     """The fitted burned-area rule over the written index raster, strip by strip: until now
     ``acc.burn_raw`` held the hidden pixels and ``acc.burn_idx_valid`` the unburnable ones."""
     assert plan.burn_fit is not None and acc.burn_raw is not None and acc.burn_idx_valid is not None
-    assert acc.burn_conf is not None
     with open_raster(index_path) as ds:
         for win in iter_strips(plan.grid, params.block):
             sl = win.toslices()
             idx = ds.read(1, window=win)
             raw, valid, conf = burned.apply_fit(idx, acc.burn_raw[sl], acc.burn_idx_valid[sl], fit=plan.burn_fit,
                                                 threshold=params.burned_threshold)
-            acc.burn_raw[sl], acc.burn_idx_valid[sl] = raw, valid
-            acc.burn_conf[sl] = np.round(conf * 254).astype("uint8")
+            acc.store_burned(sl, raw, valid, conf)
 
 
 class _FireStrips:

@@ -282,6 +282,13 @@ class _Accumulators:
                    severity=np.full(shape, 255, dtype="uint8") if plan.do_dnbr else None,
                    alg_pixels=dict.fromkeys(plan.runnable, 0))
 
+    def store_burned(self, sl: tuple[slice, ...], raw: np.ndarray, valid: np.ndarray, conf: np.ndarray) -> None:
+        """The burned-area rule's candidates, observed pixels and confidence (0-1, kept as
+        uint8 x 254) of the block ``sl``."""
+        assert self.burn_raw is not None and self.burn_idx_valid is not None and self.burn_conf is not None
+        self.burn_raw[sl], self.burn_idx_valid[sl] = raw, valid
+        self.burn_conf[sl] = np.round(conf * 254).astype("uint8")
+
     def release_fire_masks(self) -> None:
         """Free the fire count and smoke masks once the fire vectors are made (the primary mask
         stays: it seeds the burned area)."""
@@ -495,15 +502,13 @@ def block_products(plan: _Plan, params: FireParams, acc: _Accumulators, writers:
     if defer_burned:
         acc.burn_raw[sl], acc.burn_idx_valid[sl] = burned.hidden_and_unburnable(bands_c, unobserved=unobs)
     else:
-        assert plan.burn_fit is not None and acc.burn_conf is not None
+        assert plan.burn_fit is not None
         blk = burned.classify(bands_c, pre=pre_c if plan.method in burned.CHANGE_METHODS else None,
                               unobserved=unobs, method=plan.method, fit=plan.burn_fit,
                               threshold=params.burned_threshold, nir=params.nir_band)
         if plan.burn_fit_post is not None and pre_c is not None:
             blk = _single_image_where_unseen(plan, params, acc, blk, bands_c, pre_c, unobs)
-        acc.burn_raw[sl] = blk.raw
-        acc.burn_idx_valid[sl] = blk.valid
-        acc.burn_conf[sl] = np.round(blk.confidence * 254).astype("uint8")
+        acc.store_burned(sl, blk.raw, blk.valid, blk.confidence)
 
 
 def _single_image_where_unseen(plan: _Plan, params: FireParams, acc: _Accumulators, blk: burned.BurnBlock,
